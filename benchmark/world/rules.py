@@ -1,0 +1,337 @@
+"""The rules of the Smart Help world as pure JAX functions (SPEC 3-5).
+
+Everything here works on one episode (unbatched) with static shapes; `vmap` batches it. No Python
+branching on traced values. The two agents are indexed 0 = main, 1 = helper; holders and credits use
+`types.MAIN` (1) and `types.HELPER` (2), i.e. agent index + 1.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from benchmark import catalogue as cat
+from benchmark import config
+from benchmark.world import types as T
+from benchmark.world.bank import KitchenBank
+from benchmark.world.state import EpisodeArrays, World
+
+N, F, S, G = cat.N_SLOTS, cat.MAX_FIXTURES, cat.MAX_SPOTS, config.MAX_GOALS
+HAND_HEIGHT = 1.0  # z of a carried object (m)
+
+# Per-type tables (indexed by type id).
+_PICKUPABLE = jnp.asarray(cat.IS_PICKUPABLE)
+_RECEPTACLE = jnp.asarray(cat.IS_RECEPTACLE)
+_OPENABLE = jnp.asarray(cat.IS_OPENABLE)
+_TOGGLEABLE = jnp.asarray(cat.IS_TOGGLEABLE)
+_COOKABLE = jnp.asarray(cat.IS_COOKABLE)
+_OBJ_RECEPTACLE = jnp.asarray(cat.IS_OBJECT_RECEPTACLE)
+_MASS = jnp.asarray(cat.MASS_TABLE)
+_MICROWAVE = cat.TYPE_ID["Microwave"]
+_HEATERS = np.zeros(cat.N_TYPES, bool)
+_HEATERS[[cat.TYPE_ID["Microwave"], cat.TYPE_ID["Toaster"]]] = True
+_HEATERS = jnp.asarray(_HEATERS)
+_COOKWARE = np.zeros(cat.N_TYPES, bool)
+_COOKWARE[[cat.TYPE_ID["Pan"], cat.TYPE_ID["Pot"]]] = True
+_COOKWARE = jnp.asarray(_COOKWARE)
+_BURNER = cat.TYPE_ID["StoveBurner"]
+
+
+def _object_spot_tables() -> tuple[np.ndarray, np.ndarray]:
+    off = np.zeros((cat.N_TYPES, S, 3), np.float32)
+    count = np.zeros(cat.N_TYPES, np.int32)
+    for name, offsets in cat.OBJECT_SPOT_OFFSETS.items():
+        tid = cat.TYPE_ID[name]
+        off[tid, : len(offsets)] = offsets
+        count[tid] = len(offsets)
+    return off, count
+
+
+_OBJ_SPOT_OFF, _OBJ_N_SPOTS = (jnp.asarray(a) for a in _object_spot_tables())
+
+
+class Derived:
+    """Per-entity quantities derived from a world state (positions, roots, enclosure)."""
+
+    def __init__(self, bank: KitchenBank, ep: EpisodeArrays, w: World):
+        row, etype = ep.row, ep.entity_type
+        self.etype = etype
+        p1 = w.parent
+        has_p1 = p1 >= 0
+        p1c = jnp.maximum(p1, 0)
+        p1_obj = has_p1 & (p1 >= F)
+        sp = jnp.maximum(w.spot, 0)
+        # "Level-1 base": where an entity sits if its parent were a fixture or a hand.
+        hand_xy = bank.cell_xy[row, w.agent_cell]  # [2, 2]
+        held_by = jnp.clip(w.holder - 1, 0, 1)
+        hand_pos = jnp.concatenate(
+            [hand_xy[held_by], jnp.full((N, 1), HAND_HEIGHT, jnp.float32)], axis=1
+        )
+        fix_spot = bank.spot_pos[row, jnp.minimum(p1c, F - 1), sp]  # [N, 3]
+        fixture_pos = jnp.zeros((N, 3), jnp.float32).at[:F].set(bank.fixture_pos[row])
+        is_fixture = jnp.arange(N) < F
+        base = jnp.where(
+            is_fixture[:, None],
+            fixture_pos,
+            jnp.where((w.holder > 0)[:, None], hand_pos, fix_spot),
+        )
+        offset = _OBJ_SPOT_OFF[etype[p1c], sp]
+        self.pos = jnp.where(p1_obj[:, None], base[p1c] + offset, base)
+        # Root: the fixture (and its spot) an object ultimately rests on, or the hand holding it.
+        p2 = jnp.where(p1_obj, w.parent[p1c], -1)
+        self.root_fixture = jnp.where(p1_obj, p2, jnp.where(has_p1, p1, -1))
+        self.root_spot = jnp.where(p1_obj, w.spot[p1c], w.spot)
+        self.root_holder = jnp.where(p1_obj, w.holder[p1c], w.holder)
+        closed = _OPENABLE[etype] & ~w.is_open
+        p2c = jnp.maximum(p2, 0)
+        self.enclosed = (has_p1 & closed[p1c]) | (p1_obj & (p2 >= 0) & closed[p2c])
+        # Mass lifted when picking an entity up: itself plus what rests in/on it.
+        contained = jnp.zeros(N, jnp.float32).at[p1c].add(jnp.where(has_p1, _MASS[etype], 0.0))
+        self.lift_mass = _MASS[etype] + contained
+        # Spot occupancy of every receptacle slot.
+        flat = jnp.where(has_p1, p1c * S + sp, N * S)
+        self.occupied = jnp.zeros(N * S + 1, bool).at[flat].set(True)[: N * S].reshape(N, S)
+        self.row, self.bank = row, bank
+
+    def n_spots(self, r: jnp.ndarray) -> jnp.ndarray:
+        fixture_spots = self.bank.n_spots[self.row, jnp.minimum(r, F - 1)]
+        return jnp.where(r < F, fixture_spots, _OBJ_N_SPOTS[self.etype[r]])
+
+    def spot_height(self, r: jnp.ndarray, k: jnp.ndarray) -> jnp.ndarray:
+        fixture_z = self.bank.spot_pos[self.row, jnp.minimum(r, F - 1), k, 2]
+        object_z = self.pos[r, 2] + _OBJ_SPOT_OFF[self.etype[r], k, 2]
+        return jnp.where(r < F, fixture_z, object_z)
+
+    def first_free_spot(self, r: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+        free = ~self.occupied[r] & (jnp.arange(S) < self.n_spots(r))
+        return jnp.argmax(free), jnp.any(free)
+
+    def interaction_cell(self, w: World, t: jnp.ndarray, agent: int) -> jnp.ndarray:
+        """Cell an agent walks to in order to act on slot t."""
+        other = 1 - agent
+        fixture_cell = self.bank.interaction_cell[
+            self.row, jnp.clip(self.root_fixture[t], 0, F - 1)
+        ]
+        own_fixture = self.bank.interaction_cell[self.row, jnp.minimum(t, F - 1)]
+        cell = jnp.where(t < F, own_fixture, fixture_cell)
+        holder = self.root_holder[t]
+        cell = jnp.where(holder == other + 1, w.agent_cell[other], cell)
+        return jnp.where(holder == agent + 1, w.agent_cell[agent], cell)
+
+
+def _yaw_to(src_xy: jnp.ndarray, dst_xy: jnp.ndarray, default: jnp.ndarray) -> jnp.ndarray:
+    d = dst_xy - src_xy
+    far = jnp.sum(d * d) > 1e-8
+    return jnp.where(far, jnp.arctan2(d[1], d[0]), default)
+
+
+def apply_action(
+    bank: KitchenBank,
+    ep: EpisodeArrays,
+    w: World,
+    agent: int,
+    action: jnp.ndarray,
+    capability: jnp.ndarray,
+    forbidden: jnp.ndarray,
+) -> tuple[World, jnp.ndarray, jnp.ndarray]:
+    """One agent's intentional action. Returns (world, success, object moved by it or -1).
+
+    `forbidden` is a slot this agent may not pick up this step (the object the main agent just acted
+    on: conflicts go to the main agent), -1 for none. Out-of-table actions are failed no-ops.
+    """
+    other = 1 - agent
+    d = Derived(bank, ep, w)
+    action = jnp.asarray(action, jnp.int32)
+    in_table = (action >= 0) & (action < T.N_ACTIONS)
+    a = jnp.where(in_table, action, 0)
+    verb = jnp.where(a == 0, T.WAIT, 1 + (a - 1) // N)
+    t = jnp.where(a == 0, 0, (a - 1) % N)
+    ttype = ep.entity_type[t]
+    present = ttype != 0
+    reach = capability[0] + config.REACH_OFFSET
+    able = capability[2:] >= config.ABILITY_THRESHOLD  # open, close, on, off
+    hand = w.held[agent]
+    empty_hand = hand < 0
+    target_z = d.pos[t, 2]
+
+    # PickUp: hand empty, pickupable, not behind a closed door, capability; hand-over from the other.
+    from_other = w.holder[t] == other + 1
+    lift_ok = d.lift_mass[t] <= capability[1]
+    free_pick = (d.root_holder[t] == T.NOBODY) & lift_ok & (target_z <= reach)
+    pick_ok = (
+        (verb == T.PICKUP) & present & _PICKUPABLE[ttype] & empty_hand & ~d.enclosed[t]
+        & (t != forbidden) & jnp.where(from_other, lift_ok, free_pick)
+    )  # fmt: skip
+    # Put: holding something; an open (if openable), free, reachable receptacle not in a hand.
+    k_free, has_free = d.first_free_spot(t)
+    hand_c = jnp.maximum(hand, 0)
+    nests = (t >= F) & _OBJ_RECEPTACLE[ep.entity_type[hand_c]]  # no receptacle in a receptacle
+    put_ok = (
+        (verb == T.PUT) & present & ~empty_hand & _RECEPTACLE[ttype] & (t != hand)
+        & (d.root_holder[t] == T.NOBODY) & ~d.enclosed[t] & (~_OPENABLE[ttype] | w.is_open[t])
+        & ~nests & has_free & (d.spot_height(t, k_free) <= reach)
+    )  # fmt: skip
+    interlock = (ttype == _MICROWAVE) & w.is_on[t]
+    open_ok = (verb == T.OPEN) & _OPENABLE[ttype] & ~w.is_open[t] & able[0] & ~interlock
+    close_ok = (verb == T.CLOSE) & _OPENABLE[ttype] & w.is_open[t] & able[1]
+    door_shut = ~((ttype == _MICROWAVE) & w.is_open[t])
+    on_ok = (verb == T.TOGGLE_ON) & _TOGGLEABLE[ttype] & ~w.is_on[t] & able[2] & door_shut
+    off_ok = (verb == T.TOGGLE_OFF) & _TOGGLEABLE[ttype] & w.is_on[t] & able[3]
+    success = jnp.where(
+        verb == T.WAIT, in_table, (pick_ok | put_ok | open_ok | close_ok | on_ok | off_ok) & present
+    )
+
+    # Effects.
+    me = agent + 1
+    moved_obj = jnp.where(pick_ok, t, jnp.where(put_ok, hand, -1))
+    mo = jnp.maximum(moved_obj, 0)
+    parent = w.parent.at[mo].set(jnp.where(pick_ok, -1, jnp.where(put_ok, t, w.parent[mo])))
+    spot = w.spot.at[mo].set(jnp.where(pick_ok, -1, jnp.where(put_ok, k_free, w.spot[mo])))
+    holder = w.holder.at[mo].set(jnp.where(pick_ok, me, jnp.where(put_ok, 0, w.holder[mo])))
+    held = w.held.at[agent].set(jnp.where(pick_ok, t, jnp.where(put_ok, -1, hand)))
+    held = held.at[other].set(jnp.where(pick_ok & from_other, -1, held[other]))
+    is_open = w.is_open.at[t].set(
+        jnp.where(open_ok, True, jnp.where(close_ok, False, w.is_open[t]))
+    )
+    is_on = w.is_on.at[t].set(jnp.where(on_ok, True, jnp.where(off_ok, False, w.is_on[t])))
+
+    # Navigation: walk to the target's interaction cell (if the slot holds an entity), face it.
+    moves = (verb != T.WAIT) & present
+    cur = w.agent_cell[agent]
+    dest = jnp.where(moves, d.interaction_cell(w, t, agent), cur)
+    path = bank.cell_dist[ep.row, cur, dest].astype(jnp.int32)
+    dest_xy = bank.cell_xy[ep.row, dest]
+    look_at = jnp.where(moves, d.pos[t, :2], bank.cell_xy[ep.row, w.agent_cell[other]])
+    yaw = _yaw_to(dest_xy, look_at, w.agent_yaw[agent])
+
+    w = w.replace(
+        parent=parent, spot=spot, holder=holder, held=held, is_open=is_open, is_on=is_on,
+        agent_cell=w.agent_cell.at[agent].set(dest), agent_yaw=w.agent_yaw.at[agent].set(yaw),
+        last_action=w.last_action.at[agent].set(action),
+        last_success=w.last_success.at[agent].set(success),
+        last_path=w.last_path.at[agent].set(path),
+    )  # fmt: skip
+    return cook(ep, w), success, jnp.where(success, moved_obj, -1)
+
+
+def cook(ep: EpisodeArrays, w: World) -> World:
+    """Cookable objects in a switched-on microwave/toaster, or in a pan/pot on a lit burner."""
+    etype = ep.entity_type
+    p1 = jnp.maximum(w.parent, 0)
+    has_p1 = w.parent >= 0
+    in_heater = has_p1 & _HEATERS[etype[p1]] & w.is_on[p1]
+    p2 = jnp.maximum(w.parent[p1], 0)
+    on_burner = (
+        has_p1 & _COOKWARE[etype[p1]] & (w.parent[p1] >= 0) & (etype[p2] == _BURNER) & w.is_on[p2]
+    )
+    return w.replace(is_cooked=w.is_cooked | (_COOKABLE[etype] & (in_heater | on_burner)))
+
+
+# --------------------------------------------------------------------------- goals and progress
+
+
+def goal_conditions(ep: EpisodeArrays, w: World) -> jnp.ndarray:
+    """bool [G]: whether each goal's condition holds now (False for padding goals)."""
+    kind, obj, rec = ep.goals[:, 0], jnp.maximum(ep.goals[:, 1], 0), ep.goals[:, 2]
+    held = w.holder[obj] > 0
+    inside = w.parent[obj] == rec
+    cond = jnp.select(
+        [kind == T.G_GET, (kind == T.G_IN) | (kind == T.G_ON), kind == T.G_KEEP_OPEN,
+         kind == T.G_KEEP_CLOSE, kind == T.G_KEEP_ON, kind == T.G_KEEP_OFF],
+        [held, inside, w.is_open[obj], ~w.is_open[obj], w.is_on[obj], ~w.is_on[obj]],
+        False,
+    )  # fmt: skip
+    return cond & (jnp.arange(G) < ep.n_goals)
+
+
+def in_force_table(goals: jnp.ndarray, n_goals: jnp.ndarray) -> jnp.ndarray:
+    """in_force_at[j, p]: with the pointer at p, keep goal j (< p) is in force iff no achieved later
+    goal (j < g < p) is about the same entity (as its object or its receptacle)."""
+    kind, obj, rec = goals[:, 0], goals[:, 1], goals[:, 2]
+    idx = jnp.arange(G)
+    is_keep = (kind >= T.G_KEEP_OPEN) & (kind <= T.G_KEEP_OFF) & (idx < n_goals)
+    about = (obj[None, :] == obj[:, None]) | (rec[None, :] == obj[:, None])  # [j, g]
+    releases = about & (idx[None, :] > idx[:, None]) & (idx[None, :] < n_goals)
+    p = jnp.arange(G + 1)
+    released = jnp.cumsum(releases, axis=1)  # [j, g]: releases by goals <= g
+    released_before = jnp.concatenate([jnp.zeros((G, 1), released.dtype), released], axis=1)
+    return is_keep[:, None] & (idx[:, None] < p[None, :]) & (released_before == 0)
+
+
+def update_progress(
+    ep: EpisodeArrays,
+    w: World,
+    cond_before: jnp.ndarray,
+    agent_id: int,
+    lambda_e: float,
+) -> tuple[World, jnp.ndarray, jnp.ndarray]:
+    """Progress after one agent's sub-action: credit, fall-back, advance, reward.
+
+    Returns (world, helper reward from goals passed, number of goals newly paid to the helper).
+    """
+    cond = goal_conditions(ep, w)
+    maker = jnp.where(cond & ~cond_before, agent_id, w.maker)
+    # Advance past every leading goal that holds ...
+    idx = jnp.arange(G)
+    ok = (cond | (idx < w.pointer)) & (idx < ep.n_goals)
+    advanced = jnp.sum(jnp.cumprod(ok.astype(jnp.int32)))
+    # ... then fall back to the largest pointer at which every in-force keep goal holds. (Advancing
+    # first lets the goal just achieved release the keep goal it supersedes, e.g. KeepOff after
+    # KeepOn.) The goal fallen back to is a broken keep goal, so no second advance is needed.
+    valid = ~jnp.any(ep.in_force_at & ~cond[:, None], axis=0)  # [G + 1]
+    p_idx = jnp.arange(G + 1)
+    new_pointer = jnp.max(jnp.where(valid & (p_idx <= advanced), p_idx, 0))
+    passed = (idx >= w.pointer) & (idx < new_pointer)
+    credit = jnp.where(passed, maker, w.credit)
+    pay = passed & (credit == T.HELPER) & ~w.paid
+    per_goal = config.REWARD_GOAL + lambda_e * config.REWARD_UNNECESSARY * (~ep.necessary)
+    reward = jnp.sum(jnp.where(pay, per_goal, 0.0))
+    w = w.replace(maker=maker, credit=credit, paid=w.paid | pay, pointer=new_pointer)
+    return w, reward, jnp.sum(pay)
+
+
+def task_done(ep: EpisodeArrays, w: World) -> jnp.ndarray:
+    cooked = (ep.cook_target < 0) | w.is_cooked[jnp.maximum(ep.cook_target, 0)]
+    return (w.pointer >= ep.n_goals) & cooked
+
+
+# --------------------------------------------------------------------------- main agent
+
+
+def expert_action(bank: KitchenBank, ep: EpisodeArrays, w: World) -> jnp.ndarray:
+    """The main agent's expert policy (full information), SPEC 6."""
+    has_goal = w.pointer < ep.n_goals
+    kind, x, r = ep.goals[jnp.minimum(w.pointer, G - 1)]
+    xc = jnp.maximum(x, 0)
+    hand = w.held[0]
+    helper_has_x = w.holder[xc] == T.HELPER
+    reach = ep.capability[0] + config.REACH_OFFSET
+    # Nearest counter with a free spot the main agent can reach (to put down what it holds).
+    d = Derived(bank, ep, w)
+    free = ~d.occupied[:F] & (jnp.arange(S)[None, :] < bank.n_spots[ep.row][:, None])
+    free_z = jnp.where(free, bank.spot_pos[ep.row, :, :, 2], jnp.inf)
+    usable = bank.counter_mask[ep.row] & jnp.any(free_z <= reach, axis=1)
+    dist = bank.cell_dist[ep.row, w.agent_cell[0], bank.interaction_cell[ep.row]].astype(jnp.int32)
+    any_counter = jnp.where(bank.counter_mask[ep.row], dist, 10_000)
+    counter = jnp.where(
+        jnp.any(usable), jnp.argmin(jnp.where(usable, dist, 10_000)), jnp.argmin(any_counter)
+    )
+    put_down = T.action_index(T.PUT) + counter
+    carry_kind = (kind == T.G_GET) | (kind == T.G_IN) | (kind == T.G_ON)
+    carry = jnp.where(
+        hand == x,
+        jnp.where(kind == T.G_GET, 0, T.action_index(T.PUT) + r),
+        jnp.where(
+            helper_has_x,
+            0,
+            jnp.where(hand >= 0, put_down, T.action_index(T.PICKUP) + xc),
+        ),
+    )
+    keep_verb = jnp.select(
+        [kind == T.G_KEEP_OPEN, kind == T.G_KEEP_CLOSE, kind == T.G_KEEP_ON],
+        [T.OPEN, T.CLOSE, T.TOGGLE_ON],
+        T.TOGGLE_OFF,
+    )
+    keep = 1 + (keep_verb - 1) * N + xc
+    action = jnp.where(carry_kind, carry, keep)
+    return jnp.where(has_goal, action, 0).astype(jnp.int32)

@@ -1,0 +1,69 @@
+"""State pytrees of the world kernel (`flax.struct` dataclasses, static shapes)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class EpisodeArrays:
+    """An `Episode` as device arrays, plus tables derived from it once at reset."""
+
+    row: jnp.ndarray  # int32: the kitchen's row in the bank
+    kitchen_id: jnp.ndarray  # int32
+    task_id: jnp.ndarray  # int32
+    capability_type_id: jnp.ndarray  # int32
+    capability: jnp.ndarray  # float32 [6]
+    entity_type: jnp.ndarray  # int32 [N]
+    init_parent: jnp.ndarray  # int32 [N]
+    init_spot: jnp.ndarray  # int32 [N]
+    init_open: jnp.ndarray  # bool [N]
+    init_on: jnp.ndarray  # bool [N]
+    agent_cell: jnp.ndarray  # int32 [2]
+    agent_yaw: jnp.ndarray  # float32 [2]
+    goals: jnp.ndarray  # int32 [G, 3]
+    n_goals: jnp.ndarray  # int32
+    necessary: jnp.ndarray  # bool [G]
+    cook_target: jnp.ndarray  # int32
+    # in_force_at[j, p]: goal j is an in-force keep goal when the pointer is p (derived at reset).
+    in_force_at: jnp.ndarray  # bool [G, G + 1]
+
+
+@struct.dataclass
+class World:
+    """The full (hidden) world state."""
+
+    parent: jnp.ndarray  # int32 [N] receptacle slot, -1 if held / fixture / padding
+    spot: jnp.ndarray  # int32 [N] spot index in the parent, -1 if none
+    holder: jnp.ndarray  # int32 [N] NOBODY / MAIN / HELPER
+    is_open: jnp.ndarray  # bool [N]
+    is_on: jnp.ndarray  # bool [N]
+    is_cooked: jnp.ndarray  # bool [N]
+    agent_cell: jnp.ndarray  # int32 [2] (main, helper)
+    agent_yaw: jnp.ndarray  # float32 [2]
+    held: jnp.ndarray  # int32 [2] slot held by each agent, -1 = empty hand
+    last_action: jnp.ndarray  # int32 [2]
+    last_success: jnp.ndarray  # bool [2]
+    last_path: jnp.ndarray  # int32 [2] grid cells walked by the last action
+    pointer: jnp.ndarray  # int32 index of the current goal
+    maker: jnp.ndarray  # int32 [G] agent whose action last made each goal's condition hold
+    credit: jnp.ndarray  # int32 [G] agent credited when the pointer last passed the goal
+    paid: jnp.ndarray  # bool [G] helper already rewarded for this goal (no farming by breaking)
+    step: jnp.ndarray  # int32 intentional steps taken
+    done: jnp.ndarray  # bool task done
+
+
+@struct.dataclass
+class State:
+    """Functional environment state (Brax/Playground style)."""
+
+    world: World
+    episode: EpisodeArrays
+    obs: Any  # benchmark.world.observe.Observation
+    reward: jnp.ndarray
+    terminated: jnp.ndarray
+    truncated: jnp.ndarray
+    info: dict[str, jnp.ndarray]
