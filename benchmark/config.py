@@ -41,6 +41,9 @@ TEST_LIMIT_LEVEL = {name: lo for name, (lo, _hi) in TRAIN_LIMIT_RANGE.items()}
 TASKS = ("MakeBreakfast", "MakeCoffee", "ArrangeRoom")
 TRAIN_TASK_MIX = {"MakeBreakfast": 0.2, "ArrangeRoom": 0.6, "MakeCoffee": 0.2}
 ARRANGE_N_OBJECTS = 3
+# Objects start only on spots a full-capability person can reach (high wall cabinets start empty),
+# so 'full' and the excluded pairs are finishable alone and every need for help comes from a limit.
+START_MAX_HEIGHT = FULL_CAPABILITY[0] + REACH_OFFSET
 MICROWAVE_STARTS_ON_P = 0.25  # chance the microwave starts switched on (MakeBreakfast's 1st goal)
 # The paper's 14 test task-capability pairs (SPEC 9).
 TEST_PAIRS: tuple[tuple[str, str], ...] = (

@@ -143,7 +143,8 @@ def _type_name(kitchen: Kitchen, slot: int) -> str:
 
 
 def sample_placement(kitchen: Kitchen, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Objects on random free spots of the fixtures their type may start on (catalogue)."""
+    """Objects on random free spots of the fixtures their type may start on (catalogue), at most
+    `config.START_MAX_HEIGHT` high."""
     parent = np.full(N, -1, np.int32)
     spot = np.full(N, -1, np.int32)
     used: set[tuple[int, int]] = set()
@@ -157,7 +158,7 @@ def sample_placement(kitchen: Kitchen, rng: np.random.Generator) -> tuple[np.nda
             if _type_name(kitchen, f) in allowed
             and name in cat.START_ONLY.get(_type_name(kitchen, f), (name,))
             for k in range(int(kitchen.n_spots[f]))
-            if (f, k) not in used
+            if (f, k) not in used and kitchen.spot_pos[f, k, 2] <= config.START_MAX_HEIGHT
         ]
         if not cands:  # every allowed spot is taken: any free counter/table spot
             cands = [

@@ -10,7 +10,7 @@ from benchmark import catalogue as cat
 from benchmark import config
 from benchmark.world import types as T
 from benchmark.world.bank import KitchenBank
-from benchmark.world.rules import _OPENABLE, _PICKUPABLE, _RECEPTACLE, _TOGGLEABLE, Derived
+from benchmark.world.rules import _OPENABLE, _PICKUPABLE, _RECEPTACLE, _TOGGLEABLE, Locate
 from benchmark.world.state import EpisodeArrays, World
 
 N, F = cat.N_SLOTS, cat.MAX_FIXTURES
@@ -67,7 +67,7 @@ def visibility(
     bank: KitchenBank,
     ep: EpisodeArrays,
     w: World,
-    d: Derived,
+    d: Locate,
     agent: int,
     cfg: config.EnvConfig,
 ) -> tuple[jnp.ndarray, jnp.ndarray]:
@@ -113,7 +113,7 @@ def _agent_view(bank, ep, w: World, agent: int, visible) -> AgentView:
 
 def observe(bank: KitchenBank, ep: EpisodeArrays, w: World, cfg: config.EnvConfig) -> Observation:
     """The helper's partial observation of the world."""
-    d = Derived(bank, ep, w)
+    d = Locate(bank, ep, w, jnp.arange(N))
     seen, sees_main = visibility(bank, ep, w, d, 1, cfg)
     seen_by_main, _ = visibility(bank, ep, w, d, 0, cfg)
     etype = ep.entity_type

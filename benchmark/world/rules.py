@@ -50,73 +50,76 @@ def _object_spot_tables() -> tuple[np.ndarray, np.ndarray]:
 _OBJ_SPOT_OFF, _OBJ_N_SPOTS = (jnp.asarray(a) for a in _object_spot_tables())
 
 
-class Derived:
-    """Per-entity quantities derived from a world state (positions, roots, enclosure)."""
+def onehot_set(x: jnp.ndarray, i: jnp.ndarray, value: jnp.ndarray, when: jnp.ndarray = True):
+    """x with x[i] = value where `when` (an elementwise select: far cheaper than a scatter under
+    vmap on CPU)."""
+    return jnp.where((jnp.arange(x.shape[0]) == i) & when, value, x)
 
-    def __init__(self, bank: KitchenBank, ep: EpisodeArrays, w: World):
+
+class Locate:
+    """Where entities are: position, root fixture/spot or holder, enclosure, for slot index `e`
+    (a scalar for one entity, `arange(N)` for all)."""
+
+    def __init__(self, bank: KitchenBank, ep: EpisodeArrays, w: World, e: jnp.ndarray):
         row, etype = ep.row, ep.entity_type
-        self.etype = etype
-        p1 = w.parent
+        p1 = w.parent[e]
         has_p1 = p1 >= 0
         p1c = jnp.maximum(p1, 0)
         p1_obj = has_p1 & (p1 >= F)
-        sp = jnp.maximum(w.spot, 0)
-        # "Level-1 base": where an entity sits if its parent were a fixture or a hand.
-        hand_xy = bank.cell_xy[row, w.agent_cell]  # [2, 2]
-        held_by = jnp.clip(w.holder - 1, 0, 1)
-        hand_pos = jnp.concatenate(
-            [hand_xy[held_by], jnp.full((N, 1), HAND_HEIGHT, jnp.float32)], axis=1
+        sp = jnp.maximum(w.spot[e], 0)
+        holder = w.holder[e]
+        # The parent's own place, used when the parent is an object (it rests on a fixture spot or
+        # in a hand: receptacle objects never nest).
+        q = w.parent[p1c]
+        q_holder = w.holder[p1c]
+        hands = jnp.concatenate(
+            [bank.cell_xy[row, w.agent_cell], jnp.full((2, 1), HAND_HEIGHT, jnp.float32)], axis=1
         )
-        fix_spot = bank.spot_pos[row, jnp.minimum(p1c, F - 1), sp]  # [N, 3]
-        fixture_pos = jnp.zeros((N, 3), jnp.float32).at[:F].set(bank.fixture_pos[row])
-        is_fixture = jnp.arange(N) < F
-        base = jnp.where(
-            is_fixture[:, None],
-            fixture_pos,
-            jnp.where((w.holder > 0)[:, None], hand_pos, fix_spot),
+        spot_of = lambda f, k: bank.spot_pos[row, jnp.clip(f, 0, F - 1), jnp.maximum(k, 0)]  # noqa: E731
+        hand_of = lambda h: hands[jnp.clip(h - 1, 0, 1)]  # noqa: E731
+        at = lambda c: c[..., None] if jnp.ndim(c) else c  # noqa: E731
+        parent_pos = jnp.where(at(q_holder > 0), hand_of(q_holder), spot_of(q, w.spot[p1c]))
+        nested = parent_pos + _OBJ_SPOT_OFF[etype[p1c], sp]
+        obj_pos = jnp.where(
+            at(holder > 0), hand_of(holder), jnp.where(at(p1_obj), nested, spot_of(p1c, sp))
         )
-        offset = _OBJ_SPOT_OFF[etype[p1c], sp]
-        self.pos = jnp.where(p1_obj[:, None], base[p1c] + offset, base)
-        # Root: the fixture (and its spot) an object ultimately rests on, or the hand holding it.
-        p2 = jnp.where(p1_obj, w.parent[p1c], -1)
-        self.root_fixture = jnp.where(p1_obj, p2, jnp.where(has_p1, p1, -1))
-        self.root_spot = jnp.where(p1_obj, w.spot[p1c], w.spot)
-        self.root_holder = jnp.where(p1_obj, w.holder[p1c], w.holder)
-        closed = _OPENABLE[etype] & ~w.is_open
-        p2c = jnp.maximum(p2, 0)
-        self.enclosed = (has_p1 & closed[p1c]) | (p1_obj & (p2 >= 0) & closed[p2c])
-        # Mass lifted when picking an entity up: itself plus what rests in/on it.
-        contained = jnp.zeros(N, jnp.float32).at[p1c].add(jnp.where(has_p1, _MASS[etype], 0.0))
-        self.lift_mass = _MASS[etype] + contained
-        # Spot occupancy of every receptacle slot.
-        flat = jnp.where(has_p1, p1c * S + sp, N * S)
-        self.occupied = jnp.zeros(N * S + 1, bool).at[flat].set(True)[: N * S].reshape(N, S)
-        self.row, self.bank = row, bank
+        fixture_pos = bank.fixture_pos[row, jnp.clip(e, 0, F - 1)]
+        self.pos = jnp.where(at(e < F), fixture_pos, obj_pos)
+        self.root_fixture = jnp.where(p1_obj, q, jnp.where(has_p1, p1, -1))
+        self.root_spot = jnp.where(p1_obj, w.spot[p1c], w.spot[e])
+        self.root_holder = jnp.where(p1_obj, q_holder, holder)
+        closed = lambda x: _OPENABLE[etype[x]] & ~w.is_open[x]  # noqa: E731
+        self.enclosed = (has_p1 & closed(p1c)) | (p1_obj & (q >= 0) & closed(jnp.maximum(q, 0)))
 
-    def n_spots(self, r: jnp.ndarray) -> jnp.ndarray:
-        fixture_spots = self.bank.n_spots[self.row, jnp.minimum(r, F - 1)]
-        return jnp.where(r < F, fixture_spots, _OBJ_N_SPOTS[self.etype[r]])
 
-    def spot_height(self, r: jnp.ndarray, k: jnp.ndarray) -> jnp.ndarray:
-        fixture_z = self.bank.spot_pos[self.row, jnp.minimum(r, F - 1), k, 2]
-        object_z = self.pos[r, 2] + _OBJ_SPOT_OFF[self.etype[r], k, 2]
-        return jnp.where(r < F, fixture_z, object_z)
+def lift_mass(ep: EpisodeArrays, w: World, t: jnp.ndarray) -> jnp.ndarray:
+    """Mass lifted when picking t up: itself plus what rests in/on it."""
+    masses = _MASS[ep.entity_type]
+    return masses[t] + jnp.sum(jnp.where(w.parent == t, masses, 0.0))
 
-    def first_free_spot(self, r: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
-        free = ~self.occupied[r] & (jnp.arange(S) < self.n_spots(r))
-        return jnp.argmax(free), jnp.any(free)
 
-    def interaction_cell(self, w: World, t: jnp.ndarray, agent: int) -> jnp.ndarray:
-        """Cell an agent walks to in order to act on slot t."""
-        other = 1 - agent
-        fixture_cell = self.bank.interaction_cell[
-            self.row, jnp.clip(self.root_fixture[t], 0, F - 1)
-        ]
-        own_fixture = self.bank.interaction_cell[self.row, jnp.minimum(t, F - 1)]
-        cell = jnp.where(t < F, own_fixture, fixture_cell)
-        holder = self.root_holder[t]
-        cell = jnp.where(holder == other + 1, w.agent_cell[other], cell)
-        return jnp.where(holder == agent + 1, w.agent_cell[agent], cell)
+def free_spot(
+    bank: KitchenBank, ep: EpisodeArrays, w: World, r: jnp.ndarray, r_z: jnp.ndarray
+) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+    """(first free spot index of receptacle r, whether one exists, its height); r_z = z of r."""
+    rtype = ep.entity_type[r]
+    n_spots = jnp.where(r < F, bank.n_spots[ep.row, jnp.minimum(r, F - 1)], _OBJ_N_SPOTS[rtype])
+    ks = jnp.arange(S)
+    occupied = jnp.any((w.parent == r)[:, None] & (w.spot[:, None] == ks[None, :]), axis=0)
+    free = ~occupied & (ks < n_spots)
+    k = jnp.argmax(free)
+    fixture_z = bank.spot_pos[ep.row, jnp.minimum(r, F - 1), k, 2]
+    height = jnp.where(r < F, fixture_z, r_z + _OBJ_SPOT_OFF[rtype, k, 2])
+    return k, jnp.any(free), height
+
+
+def interaction_cell(bank: KitchenBank, ep: EpisodeArrays, w: World, loc: Locate, t, agent: int):
+    """Cell an agent walks to in order to act on slot t (loc = Locate of t)."""
+    other = 1 - agent
+    fixture = jnp.where(t < F, t, loc.root_fixture)
+    cell = bank.interaction_cell[ep.row, jnp.clip(fixture, 0, F - 1)]
+    cell = jnp.where(loc.root_holder == other + 1, w.agent_cell[other], cell)
+    return jnp.where(loc.root_holder == agent + 1, w.agent_cell[agent], cell)
 
 
 def _yaw_to(src_xy: jnp.ndarray, dst_xy: jnp.ndarray, default: jnp.ndarray) -> jnp.ndarray:
@@ -140,36 +143,35 @@ def apply_action(
     on: conflicts go to the main agent), -1 for none. Out-of-table actions are failed no-ops.
     """
     other = 1 - agent
-    d = Derived(bank, ep, w)
     action = jnp.asarray(action, jnp.int32)
     in_table = (action >= 0) & (action < T.N_ACTIONS)
     a = jnp.where(in_table, action, 0)
     verb = jnp.where(a == 0, T.WAIT, 1 + (a - 1) // N)
     t = jnp.where(a == 0, 0, (a - 1) % N)
+    loc = Locate(bank, ep, w, t)
     ttype = ep.entity_type[t]
     present = ttype != 0
     reach = capability[0] + config.REACH_OFFSET
     able = capability[2:] >= config.ABILITY_THRESHOLD  # open, close, on, off
     hand = w.held[agent]
     empty_hand = hand < 0
-    target_z = d.pos[t, 2]
 
     # PickUp: hand empty, pickupable, not behind a closed door, capability; hand-over from the other.
     from_other = w.holder[t] == other + 1
-    lift_ok = d.lift_mass[t] <= capability[1]
-    free_pick = (d.root_holder[t] == T.NOBODY) & lift_ok & (target_z <= reach)
+    lift_ok = lift_mass(ep, w, t) <= capability[1]
+    free_pick = (loc.root_holder == T.NOBODY) & lift_ok & (loc.pos[2] <= reach)
     pick_ok = (
-        (verb == T.PICKUP) & present & _PICKUPABLE[ttype] & empty_hand & ~d.enclosed[t]
+        (verb == T.PICKUP) & present & _PICKUPABLE[ttype] & empty_hand & ~loc.enclosed
         & (t != forbidden) & jnp.where(from_other, lift_ok, free_pick)
     )  # fmt: skip
     # Put: holding something; an open (if openable), free, reachable receptacle not in a hand.
-    k_free, has_free = d.first_free_spot(t)
+    k_free, has_free, spot_z = free_spot(bank, ep, w, t, loc.pos[2])
     hand_c = jnp.maximum(hand, 0)
     nests = (t >= F) & _OBJ_RECEPTACLE[ep.entity_type[hand_c]]  # no receptacle in a receptacle
     put_ok = (
         (verb == T.PUT) & present & ~empty_hand & _RECEPTACLE[ttype] & (t != hand)
-        & (d.root_holder[t] == T.NOBODY) & ~d.enclosed[t] & (~_OPENABLE[ttype] | w.is_open[t])
-        & ~nests & has_free & (d.spot_height(t, k_free) <= reach)
+        & (loc.root_holder == T.NOBODY) & ~loc.enclosed & (~_OPENABLE[ttype] | w.is_open[t])
+        & ~nests & has_free & (spot_z <= reach)
     )  # fmt: skip
     interlock = (ttype == _MICROWAVE) & w.is_on[t]
     open_ok = (verb == T.OPEN) & _OPENABLE[ttype] & ~w.is_open[t] & able[0] & ~interlock
@@ -183,25 +185,23 @@ def apply_action(
 
     # Effects.
     me = agent + 1
+    moved = pick_ok | put_ok
     moved_obj = jnp.where(pick_ok, t, jnp.where(put_ok, hand, -1))
-    mo = jnp.maximum(moved_obj, 0)
-    parent = w.parent.at[mo].set(jnp.where(pick_ok, -1, jnp.where(put_ok, t, w.parent[mo])))
-    spot = w.spot.at[mo].set(jnp.where(pick_ok, -1, jnp.where(put_ok, k_free, w.spot[mo])))
-    holder = w.holder.at[mo].set(jnp.where(pick_ok, me, jnp.where(put_ok, 0, w.holder[mo])))
+    parent = onehot_set(w.parent, moved_obj, jnp.where(pick_ok, -1, t), moved)
+    spot = onehot_set(w.spot, moved_obj, jnp.where(pick_ok, -1, k_free), moved)
+    holder = onehot_set(w.holder, moved_obj, jnp.where(pick_ok, me, 0), moved)
     held = w.held.at[agent].set(jnp.where(pick_ok, t, jnp.where(put_ok, -1, hand)))
     held = held.at[other].set(jnp.where(pick_ok & from_other, -1, held[other]))
-    is_open = w.is_open.at[t].set(
-        jnp.where(open_ok, True, jnp.where(close_ok, False, w.is_open[t]))
-    )
-    is_on = w.is_on.at[t].set(jnp.where(on_ok, True, jnp.where(off_ok, False, w.is_on[t])))
+    is_open = onehot_set(w.is_open, t, open_ok, open_ok | close_ok)
+    is_on = onehot_set(w.is_on, t, on_ok, on_ok | off_ok)
 
     # Navigation: walk to the target's interaction cell (if the slot holds an entity), face it.
     moves = (verb != T.WAIT) & present
     cur = w.agent_cell[agent]
-    dest = jnp.where(moves, d.interaction_cell(w, t, agent), cur)
+    dest = jnp.where(moves, interaction_cell(bank, ep, w, loc, t, agent), cur)
     path = bank.cell_dist[ep.row, cur, dest].astype(jnp.int32)
     dest_xy = bank.cell_xy[ep.row, dest]
-    look_at = jnp.where(moves, d.pos[t, :2], bank.cell_xy[ep.row, w.agent_cell[other]])
+    look_at = jnp.where(moves, loc.pos[:2], bank.cell_xy[ep.row, w.agent_cell[other]])
     yaw = _yaw_to(dest_xy, look_at, w.agent_yaw[agent])
 
     w = w.replace(
@@ -307,14 +307,17 @@ def expert_action(bank: KitchenBank, ep: EpisodeArrays, w: World) -> jnp.ndarray
     helper_has_x = w.holder[xc] == T.HELPER
     reach = ep.capability[0] + config.REACH_OFFSET
     # Nearest counter with a free spot the main agent can reach (to put down what it holds).
-    d = Derived(bank, ep, w)
-    free = ~d.occupied[:F] & (jnp.arange(S)[None, :] < bank.n_spots[ep.row][:, None])
-    free_z = jnp.where(free, bank.spot_pos[ep.row, :, :, 2], jnp.inf)
-    usable = bank.counter_mask[ep.row] & jnp.any(free_z <= reach, axis=1)
-    dist = bank.cell_dist[ep.row, w.agent_cell[0], bank.interaction_cell[ep.row]].astype(jnp.int32)
-    any_counter = jnp.where(bank.counter_mask[ep.row], dist, 10_000)
+    # Spots fill first-free, so a counter has a free spot iff it holds fewer objects than spots.
+    row = ep.row
+    load = jnp.sum(w.parent[None, :] == jnp.arange(F)[:, None], axis=1)
+    reachable = bank.spot_pos[row, :, 0, 2] <= reach  # a counter's spots share one height
+    counters = bank.counter_mask[row]
+    usable = counters & (load < bank.n_spots[row]) & reachable
+    dist = bank.cell_dist[row, w.agent_cell[0], bank.interaction_cell[row]].astype(jnp.int32)
     counter = jnp.where(
-        jnp.any(usable), jnp.argmin(jnp.where(usable, dist, 10_000)), jnp.argmin(any_counter)
+        jnp.any(usable),
+        jnp.argmin(jnp.where(usable, dist, 10_000)),
+        jnp.argmin(jnp.where(counters, dist, 10_000)),
     )
     put_down = T.action_index(T.PUT) + counter
     carry_kind = (kind == T.G_GET) | (kind == T.G_IN) | (kind == T.G_ON)
