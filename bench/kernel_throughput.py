@@ -102,7 +102,9 @@ def main() -> None:
     neg = jnp.full(best_b, -1, jnp.int32)
     parts = {
         "expert policy": lambda s: rules.expert_action(bank, s.episode, s.world),
-        "one action": lambda s, a, m: rules.apply_action(bank, s.episode, s.world, 1, a, h_cap, m)[0],
+        "one action": lambda s, a, m: rules.apply_action(bank, s.episode, s.world, 1, a, h_cap, m)[
+            0
+        ],
         "goal progress": lambda s: rules.update_progress(
             s.episode, s.world, rules.goal_conditions(s.episode, s.world), T.HELPER, 1.0
         )[0],

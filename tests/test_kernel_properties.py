@@ -34,7 +34,9 @@ def trajectory(bank, ep, actions):
 
 
 def check_world(traj, n_spots_of):
-    parent, spot, holder = (np.asarray(x) for x in (traj.world.parent, traj.world.spot, traj.world.holder))
+    parent, spot, holder = (
+        np.asarray(x) for x in (traj.world.parent, traj.world.spot, traj.world.holder)
+    )
     held = np.asarray(traj.world.held)
     etype = np.asarray(traj.episode.entity_type)[0]
     objects = [s for s in range(F, cat.N_SLOTS) if etype[s]]

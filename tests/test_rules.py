@@ -23,10 +23,22 @@ K = toy_kitchen()
 ENV = SmartHelpEnv([K])
 FULL = np.ones(6, np.float32)
 slot = {name: i for i, name in enumerate(K.entity_name) if name}
-FRIDGE, MW, CM, COUNTER = slot["Fridge_0"], slot["Microwave_0"], slot["CoffeeMachine_0"], slot["CounterTop_0"]
-LOW_CAB, HIGH_CAB, DRAWER, TABLE = slot["Cabinet_0"], slot["Cabinet_1"], slot["Drawer_0"], slot["DiningTable_0"]
+FRIDGE, MW, CM, COUNTER = (
+    slot["Fridge_0"],
+    slot["Microwave_0"],
+    slot["CoffeeMachine_0"],
+    slot["CounterTop_0"],
+)
+LOW_CAB, HIGH_CAB, DRAWER, TABLE = (
+    slot["Cabinet_0"],
+    slot["Cabinet_1"],
+    slot["Drawer_0"],
+    slot["DiningTable_0"],
+)
 SINK = slot["Sink_0"]
-POTATO, MUG, FORK, CUP, PLATE, APPLE = (slot[f"{n}_0"] for n in ("Potato", "Mug", "Fork", "Cup", "Plate", "Apple"))
+POTATO, MUG, FORK, CUP, PLATE, APPLE = (
+    slot[f"{n}_0"] for n in ("Potato", "Mug", "Fork", "Cup", "Plate", "Apple")
+)
 
 
 def episode(placement=None, goals=(), capability=FULL, on=(), opened=(), cells=(0, 1), **kw):
@@ -60,7 +72,9 @@ def episode(placement=None, goals=(), capability=FULL, on=(), opened=(), cells=(
 def act(ep, world, agent, verb, target=0, capability=None):
     arrays = ENV.episode(ep)
     cap = jnp.asarray(capability if capability is not None else ep.capability, jnp.float32)
-    w, ok, _ = rules.apply_action(ENV.bank, arrays, world, agent, T.action_index(verb, target), cap, -1)
+    w, ok, _ = rules.apply_action(
+        ENV.bank, arrays, world, agent, T.action_index(verb, target), cap, -1
+    )
     return w, bool(ok)
 
 
@@ -80,7 +94,10 @@ def test_pickup_weight_threshold(beta, obj):
 
 
 @settings(max_examples=40, deadline=None)
-@given(alpha=st.floats(0.0, 1.0), where=st.sampled_from([(LOW_CAB, 0), (DRAWER, 0), (COUNTER, 0), (FRIDGE, 6)]))
+@given(
+    alpha=st.floats(0.0, 1.0),
+    where=st.sampled_from([(LOW_CAB, 0), (DRAWER, 0), (COUNTER, 0), (FRIDGE, 6)]),
+)
 def test_pickup_reach_threshold(alpha, where):
     ep = episode({FORK: where}, capability=[alpha, 1, 1, 1, 1, 1], opened=(LOW_CAB, DRAWER, FRIDGE))
     _, ok = act(ep, world_of(ep), 0, T.PICKUP, FORK)
@@ -146,11 +163,18 @@ def test_closed_receptacle_blocks_pickup_and_put():
 def test_hand_over_needs_only_weight():
     # The main agent (reach 0.7 m) holds a fork; the helper takes it; a weak helper could not take a
     # heavy cup, while reach does not matter for a hand-over.
-    ep = episode({FORK: (LOW_CAB, 0), CUP: (LOW_CAB, 1)}, capability=[0.2, 1, 1, 1, 1, 1], opened=(LOW_CAB,))
+    ep = episode(
+        {FORK: (LOW_CAB, 0), CUP: (LOW_CAB, 1)}, capability=[0.2, 1, 1, 1, 1, 1], opened=(LOW_CAB,)
+    )
     w, ok = act(ep, world_of(ep), 0, T.PICKUP, FORK)
     assert ok
     w2, ok = act(ep, w, 1, T.PICKUP, FORK, capability=[0.0, 2, 1, 1, 1, 1])
-    assert ok and int(w2.held[1]) == FORK and int(w2.held[0]) == -1 and int(w2.holder[FORK]) == T.HELPER
+    assert (
+        ok
+        and int(w2.held[1]) == FORK
+        and int(w2.held[0]) == -1
+        and int(w2.holder[FORK]) == T.HELPER
+    )
     w3, _ = act(ep, world_of(ep), 0, T.PICKUP, CUP)
     assert not act(ep, w3, 1, T.PICKUP, CUP, capability=[2, 0.5, 1, 1, 1, 1])[1]
 
@@ -291,7 +315,10 @@ def test_visibility_rules():
     s = ENV.reset(jax.random.key(0), ep)
     # Helper at (0.5, 2.5) looking +y at the fridge; the main agent at (1.5, 1.5) by the table.
     w = s.world.replace(agent_cell=jnp.asarray([5, 2]), agent_yaw=jnp.asarray([0.0, np.pi / 2]))
-    look = lambda w, yaw: observe(ENV.bank, s.episode, w.replace(agent_yaw=w.agent_yaw.at[1].set(yaw)), ENV.config)  # noqa: E731
+    def look(w, yaw):
+        w = w.replace(agent_yaw=w.agent_yaw.at[1].set(yaw))
+        return observe(ENV.bank, s.episode, w, ENV.config)
+
     obs = look(w, np.pi / 2)
     assert not bool(obs.visible[FORK])  # inside the closed fridge
     assert float(np.abs(obs.position[FORK]).sum()) == 0.0  # dynamic fields are zero while unseen

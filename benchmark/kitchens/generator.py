@@ -321,8 +321,8 @@ def _render_low_cabinet(b: _Builder, fr: Frame, a0: float, n_spots: int) -> None
     ]
     per_level = [(n_spots + 1) // 2, n_spots // 2]
     spots = [
-        (a0 + 0.3 + off, 0.42, z)
-        for z, k in zip(LOW_CAB_SPOT_Z, per_level)
+        (a0 + 0.3 + off, 0.46, z)
+        for z, k in zip(LOW_CAB_SPOT_Z, per_level, strict=True)
         for off in _lateral(k, 0.14)
         if k
     ]
@@ -601,8 +601,7 @@ def _place_table(rng: np.random.Generator, room: np.ndarray, b: _Builder,
             clear = min(walls, float(_rect_gap(qr, fp).min()) if len(fp) else walls)
             if clear > best + 1e-9:
                 best, yaw = clear, cand_yaw
-        table = _render_table(rng, (cx, cy), size, yaw)
-        return table
+        return _render_table(rng, (cx, cy), size, yaw)
     return None
 
 
@@ -615,7 +614,7 @@ def _arrange(rng: np.random.Generator, blocks: list[list[Module]], fridge_end: s
     for _ in range(10):
         order = [rest[int(i)] for i in rng.permutation(len(rest))]
         kinds = [bl[0].kind for bl in order]
-        if not any(a == "K" and c == "K" for a, c in zip(kinds, kinds[1:])):
+        if not any(a == "K" and c == "K" for a, c in zip(kinds, kinds[1:], strict=False)):
             break
     seq = (fridge + order) if fridge_end == "lo" else (order + fridge)
     return [m for bl in seq for m in bl]
@@ -660,7 +659,8 @@ def _attempt(rng: np.random.Generator, seed: int, shape: str) -> Layout | None:
         island.hi = island.lo + len(mods) * MODULE
         stretches = stretches[1:]
 
-    # Fridge onto a run with a free end, then the other blocks, largest first.
+    # Fridge onto a run with a free end, then the single modules, then the CounterTop stretches
+    # (shortened, or the third dropped, where they do not fit).
     placed: list[list[list[Module]]] = [[] for _ in runs]
     room_left = [r.capacity for r in runs]
     with_end = [i for i, r in enumerate(runs) if r.free_ends]
@@ -683,7 +683,6 @@ def _attempt(rng: np.random.Generator, seed: int, shape: str) -> Layout | None:
             if bl[0].kind == "K":
                 break  # drop this CounterTop; the count is checked below
             return None
-    fridge_end = ""
     for i, run in enumerate(runs):
         if i == fr_run:
             ends = run.free_ends
@@ -802,7 +801,7 @@ def build_kitchen(seed: int) -> Kitchen:
     names = [""] * cat.N_SLOTS
     for s, f in enumerate(layout.fixtures):
         entity_type[s], names[s] = cat.type_id(f.type), f.name
-    for k, (t, name) in enumerate(zip(layout.object_types, layout.object_names)):
+    for k, (t, name) in enumerate(zip(layout.object_types, layout.object_names, strict=True)):
         entity_type[mf + k], names[mf + k] = cat.type_id(t), name
 
     fixture_pos = np.zeros((mf, 3), dtype=np.float32)
@@ -813,24 +812,25 @@ def build_kitchen(seed: int) -> Kitchen:
     spot_pos = np.zeros((mf, cat.MAX_SPOTS, 3), dtype=np.float32)
     n_spots = np.zeros(mf, dtype=np.int32)
     spot_loc = np.full((mf, cat.MAX_SPOTS), -1, dtype=np.int32)
-    loc_pos = [np.zeros(3)] * mf
-    loc_owner = [visibility.NEVER] * mf
+    loc_pos = [fixture_pos[s] for s in range(mf)]
     for s, f in enumerate(layout.fixtures):
         fixture_pos[s], fixture_half[s] = f.center, f.half
         fixture_yaw[s], wall_mounted[s] = f.yaw, f.wall_mounted
         interaction[s] = layout.interaction[s]
         n_spots[s] = len(f.spots)
-        loc_pos[s], loc_owner[s] = f.center, s
+        loc_pos[s] = f.center
         for k, p in enumerate(f.spots):
             spot_pos[s, k] = p
             spot_loc[s, k] = len(loc_pos)
             loc_pos.append(np.asarray(p, dtype=np.float64))
-            loc_owner.append(s)
-    loc = np.array(loc_pos, dtype=np.float64)
-    loc_is_spot = np.arange(len(loc)) >= mf
-    los_loc, los_cell = visibility.los_tables(
-        xml, names[:nf], layout.grid.cell_xy, loc, np.array(loc_owner), loc_is_spot
+    types = [f.type for f in layout.fixtures] + [""] * (mf - nf)
+    target, alt, owner = visibility.location_targets(
+        types, fixture_pos, fixture_half, fixture_yaw, spot_pos, n_spots
     )
+    los_loc, los_cell = visibility.los_tables(
+        xml, names[:nf], layout.grid.cell_xy, target, alt, owner
+    )
+    loc = np.array(loc_pos, dtype=np.float64)
     grid = layout.grid
     return Kitchen(
         seed=layout.seed,

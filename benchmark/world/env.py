@@ -226,27 +226,41 @@ class SmartHelpEnv:
         return T.N_ACTIONS
 
 
+def _wait_policy(obs) -> jax.Array:
+    return jnp.zeros((), jnp.int32)
+
+
 def rollout(
     env: SmartHelpEnv, episodes: EpisodeArrays, policy=None, steps: int | None = None
 ) -> State:
     """Run batched episodes to the step limit with a helper `policy(obs) -> action` (default: Wait).
 
-    Returns the final states (batched). Jitted once per environment and batch shape.
+    Returns the final states (batched). Compiled once per (environment, policy, steps, batch shape).
     """
     steps = steps or env.config.max_steps
-    policy = policy or (lambda obs: jnp.zeros((), jnp.int32))
-    key = jax.random.key(0)
+    policy = policy or _wait_policy
+    cache = env.__dict__.setdefault("_rollouts", {})
+    if (policy, steps) not in cache:
+        cfg = env.config
 
-    @jax.jit
-    def run(bank, eps):
-        def one(ep):
-            s = reset(bank, env.config, key, ep)
+        @jax.jit
+        def run(bank, eps):
+            def one(ep):
+                s = reset(bank, cfg, jax.random.key(0), ep)
 
-            def body(s, _):
-                return step(bank, env.config, s, policy(s.obs)), None
+                def body(s, _):
+                    return step(bank, cfg, s, policy(s.obs)), None
 
-            return jax.lax.scan(body, s, None, length=steps)[0]
+                return jax.lax.scan(body, s, None, length=steps)[0]
 
-        return jax.vmap(one)(eps)
+            return jax.vmap(one)(eps)
 
-    return run(env.bank, episodes)
+        cache[(policy, steps)] = run
+    # Pad the batch to a power of two (>= 16) so few batch shapes are ever compiled.
+    n = int(episodes.row.shape[0])
+    size = max(16, 1 << (n - 1).bit_length())
+    padded = jax.tree_util.tree_map(
+        lambda x: jnp.concatenate([x, jnp.repeat(x[:1], size - n, axis=0)]), episodes
+    )
+    final = cache[(policy, steps)](env.bank, padded)
+    return jax.tree_util.tree_map(lambda x: x[:n], final)
