@@ -11,13 +11,17 @@ table times each part of the step (expert, actions, progress, observation) on th
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bench.common import emit
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
+
+from bench.common import emit  # noqa: E402
 from benchmark import config
 from benchmark.world import rules
 from benchmark.world import types as T

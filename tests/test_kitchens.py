@@ -281,6 +281,17 @@ def test_tampered_cache_is_rebuilt(pinned: dict[int, Kitchen]) -> None:
     assert K.load_kitchen(8).digest() == pinned[8].digest()
 
 
+def test_stale_pinned_cache_is_rebuilt(pinned: dict[int, Kitchen]) -> None:
+    # A self-consistent cache file from an older build of the same generator version (its digest
+    # matches its content, but not the pinned digest) must not be served.
+    import dataclasses
+
+    stale = dataclasses.replace(pinned[9], cell_dist=np.zeros_like(pinned[9].cell_dist))
+    K._save(stale, K.cache_path(9))
+    K.clear_memory_cache()
+    assert K.load_kitchen(9).digest() == pinned[9].digest()
+
+
 @pytest.mark.parametrize("bad", [-1, -30, 1.0, 2.5, "3", None, True])
 def test_bad_kitchen_ids(bad: object) -> None:
     with pytest.raises(ValueError, match="0-29"):

@@ -135,7 +135,25 @@ def _load(path: Path, seed: int) -> Kitchen | None:
             digest = str(z["meta_digest"])
     except Exception:  # any unreadable or foreign file is rebuilt
         return None
-    return kitchen if kitchen.digest() == digest else None
+    if kitchen.digest() != digest:
+        return None
+    # A pinned kitchen cached by an older build of the same generator version is stale: rebuild it.
+    pinned = _pinned_digests().get(str(seed))
+    return kitchen if pinned is None or pinned == digest else None
+
+
+@functools.cache
+def _pinned_digests() -> dict[str, str]:
+    import json
+
+    path = Path(__file__).resolve().parent / "pinned_digests.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    if data.get("generator_version") != _generator().GENERATOR_VERSION:
+        return {}
+    return dict(data.get("digests", {}))
 
 
 @functools.lru_cache(maxsize=MEMORY_CACHE_SIZE)

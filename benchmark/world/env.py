@@ -157,25 +157,27 @@ def step(bank: KitchenBank, cfg: config.EnvConfig, state: State, action: jax.Arr
         + r_helper
         + jnp.where(truncated, config.REWARD_NOT_DONE, 0.0)
     ).astype(jnp.float32)
+    # An ended episode stays as it was. Select the (small) world and scalars only, then observe the
+    # selected world once: selecting whole states (episode, observation) costs more than a step.
+    ended = state.terminated | state.truncated
+    keep = lambda old, new: jax.tree_util.tree_map(lambda a, b: jnp.where(ended, a, b), old, new)  # noqa: E731
+    w_out = keep(w0, w2)
     info = {
         "main_action": main_action,
         "main_success": main_ok,
         "helper_success": helper_ok,
         "path_length": w2.last_path,
-        **_metrics_info(ep, w2),
     }
-    new = State(
-        world=w2,
+    info = {**keep({k: state.info[k] for k in info}, info), **_metrics_info(ep, w_out)}
+    return State(
+        world=w_out,
         episode=ep,
-        obs=observe(bank, ep, w2, cfg),
-        reward=reward,
-        terminated=done,
-        truncated=truncated,
+        obs=observe(bank, ep, w_out, cfg),
+        reward=jnp.where(ended, 0.0, reward).astype(jnp.float32),
+        terminated=state.terminated | (~ended & done),
+        truncated=state.truncated | (~ended & truncated),
         info=info,
     )
-    ended = state.terminated | state.truncated
-    frozen = state.replace(reward=jnp.zeros((), jnp.float32))
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(ended, a, b), frozen, new)
 
 
 class SmartHelpEnv:
