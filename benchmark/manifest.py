@@ -1,0 +1,148 @@
+"""Episode manifests: the versioned, pinned list of evaluation episodes (SPEC 9).
+
+A manifest is a plain JSON file (`benchmark/manifests/test_v1.json` is the official one):
+
+    {"schema_version": 1, "name": "test_v1", "generator_version": 1,
+     "kitchen_digests": {"20": "<sha256>", ...}, "seeds": [0, 1, 2, 3, 4],
+     "episodes": [{"index": 0, "kitchen": 20, "task": "MakeBreakfast", "capability_type": "height",
+                   "seed": 0, "min_steps": 7, "min_steps_exact": true, "episode": {...}}, ...]}
+
+Each entry's `episode` is the full `Episode` record (placement, goals, necessity, start poses), so an
+episode's content never depends on reset count, process count or backend. `min_steps` is d_i from
+`benchmark.world.search`. Runs record the manifest's sha256 (`manifest_hash`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+from benchmark import config
+from benchmark.kitchens import GENERATOR_VERSION, TEST_KITCHENS, load_kitchen
+from benchmark.world.episodes import Episode
+
+SCHEMA_VERSION = 1
+MANIFEST_DIR = Path(__file__).resolve().parent / "manifests"
+OFFICIAL = MANIFEST_DIR / "test_v1.json"
+DEFAULT_SEEDS = 3
+
+
+class ManifestError(ValueError):
+    """A manifest that cannot be used (missing, malformed, stale or too few seeds)."""
+
+
+def file_hash(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def build_manifest(
+    name: str = "test_v1",
+    kitchens: Iterable[int] = TEST_KITCHENS,
+    seeds: Iterable[int] = range(5),
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Generate the test episodes of every (kitchen, test pair, seed) and their d_i."""
+    from benchmark.world.env import SmartHelpEnv
+    from benchmark.world.protocol import make_test_episode
+    from benchmark.world.search import min_steps_many
+
+    kitchens, seeds = list(kitchens), list(seeds)
+    env = SmartHelpEnv(kitchens)
+    keys = [(k, t, c, s) for s in seeds for k in kitchens for t, c in config.TEST_PAIRS]
+    episodes: list[Episode] = []
+    for i, (k, t, c, s) in enumerate(keys):
+        episodes.append(make_test_episode(env, k, t, c, s))
+        if progress:
+            progress(i + 1, 2 * len(keys))
+    results = min_steps_many(env, episodes)
+    if progress:
+        progress(2 * len(keys), 2 * len(keys))
+    entries = [
+        {
+            "index": i,
+            "kitchen": k,
+            "task": t,
+            "capability_type": c,
+            "seed": s,
+            "min_steps": r.steps,
+            "min_steps_exact": r.exact,
+            "episode": ep.to_json(),
+        }  # fmt: skip
+        for i, ((k, t, c, s), ep, r) in enumerate(zip(keys, episodes, results, strict=True))
+    ]
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "name": name,
+        "generator_version": GENERATOR_VERSION,
+        "kitchen_digests": {str(k): env.kitchen(k).digest() for k in kitchens},
+        "seeds": seeds,
+        "pairs": [list(p) for p in config.TEST_PAIRS],
+        "episodes": entries,
+    }
+
+
+def write_manifest(manifest: dict[str, Any], path: Path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(manifest, separators=(",", ":"), sort_keys=True) + "\n")
+    tmp.replace(path)
+
+
+def load_manifest(path: Path | str | None = None, check_kitchens: bool = True) -> dict[str, Any]:
+    """Read and validate a manifest (default: the official one)."""
+    path = Path(path) if path else OFFICIAL
+    if not path.is_file():
+        raise ManifestError(f"manifest {path} does not exist")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ManifestError(f"manifest {path} is not valid JSON: {e}") from None
+    if data.get("schema_version") != SCHEMA_VERSION:
+        raise ManifestError(
+            f"manifest {path} has schema version {data.get('schema_version')!r}; "
+            f"this benchmark reads version {SCHEMA_VERSION}"
+        )
+    if check_kitchens:
+        for kid, digest in data["kitchen_digests"].items():
+            if load_kitchen(int(kid)).digest() != digest:
+                raise ManifestError(
+                    f"kitchen {kid} no longer matches manifest {path.name} (the kitchen generator "
+                    "changed); rebuild it with `benchmark episodes build`"
+                )
+    data["hash"] = file_hash(path)
+    data["path"] = str(path)
+    return data
+
+
+def select(
+    manifest: dict[str, Any], seeds: int = DEFAULT_SEEDS, kitchens: Iterable[int] | None = None
+) -> list[dict[str, Any]]:
+    """The manifest entries of the first `seeds` seeds (and the given kitchens), in manifest order."""
+    available = list(manifest["seeds"])
+    if not 1 <= seeds <= len(available):
+        raise ManifestError(
+            f"--seeds {seeds} is out of range: manifest {manifest['name']} has seeds "
+            f"{available[0]}..{available[-1]} (1..{len(available)} seeds)"
+        )
+    chosen = set(available[:seeds])
+    ks = None if kitchens is None else {int(k) for k in kitchens}
+    if ks is not None:
+        known = {int(k) for k in manifest["kitchen_digests"]}
+        if not ks <= known:
+            raise ManifestError(
+                f"kitchens {sorted(ks - known)} are not in manifest {manifest['name']}; "
+                f"it covers {sorted(known)}"
+            )
+    return [
+        e
+        for e in manifest["episodes"]
+        if e["seed"] in chosen and (ks is None or e["kitchen"] in ks)
+    ]
+
+
+def episode_of(entry: dict[str, Any]) -> Episode:
+    return Episode.from_json(entry["episode"])
