@@ -315,6 +315,7 @@ def test_visibility_rules():
     s = ENV.reset(jax.random.key(0), ep)
     # Helper at (0.5, 2.5) looking +y at the fridge; the main agent at (1.5, 1.5) by the table.
     w = s.world.replace(agent_cell=jnp.asarray([5, 2]), agent_yaw=jnp.asarray([0.0, np.pi / 2]))
+
     def look(w, yaw):
         w = w.replace(agent_yaw=w.agent_yaw.at[1].set(yaw))
         return observe(ENV.bank, s.episode, w, ENV.config)
@@ -375,3 +376,20 @@ def test_bad_input_is_rejected_clearly():
         make_episode(K, "MakeCoffee", "full", -1)
     with pytest.raises(ValueError, match="not in this environment's bank"):
         ENV.episode(dataclasses.replace(ep, kitchen_id=12345))
+
+
+def test_goals_holding_at_reset_are_not_necessary():
+    # MakeBreakfast for a person who cannot switch off: the first KeepOff(Microwave) already holds
+    # when the microwave starts off (credited to nobody, so not necessary); the last one is.
+    seen = set()
+    for seed in range(40):
+        ep = make_episode(K, "MakeBreakfast", "toggle_off", seed)
+        offs = [i for i in range(ep.n_goals) if ep.goals[i, 0] == T.G_KEEP_OFF]
+        starts_on = bool(ep.init_on[MW])
+        assert bool(ep.necessary[offs[0]]) == starts_on and bool(ep.necessary[offs[-1]])
+        seen.add(starts_on)
+        if not starts_on:  # a helper that waits is never credited with it
+            final = run(ep, [0] * 3)[-1]
+            assert int(final.world.pointer) > offs[0]
+            assert int(final.world.credit[offs[0]]) == T.NOBODY
+    assert seen == {True, False}

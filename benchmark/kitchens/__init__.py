@@ -21,10 +21,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from benchmark.kitchens.kitchen import Kitchen
+from benchmark.kitchens.kitchen import GENERATOR_VERSION, Kitchen
 
 if TYPE_CHECKING:
-    from benchmark.kitchens.generator import GENERATOR_VERSION, build_kitchen, generate_layout
+    from benchmark.kitchens.generator import build_kitchen, generate_layout
 
 __all__ = [
     "GENERATOR_VERSION",
@@ -50,7 +50,7 @@ MEMORY_CACHE_SIZE = 64
 
 # Re-exported from the generator lazily, so that `python -m benchmark.kitchens.generator` does not
 # find the generator already imported by this package.
-_FROM_GENERATOR = ("GENERATOR_VERSION", "build_kitchen", "generate_layout")
+_FROM_GENERATOR = ("build_kitchen", "generate_layout")
 
 
 def __getattr__(name: str) -> object:
@@ -92,7 +92,7 @@ def kitchen_split(kitchen_id: int) -> str:
 def cache_path(kitchen_id: int) -> Path:
     """Where the on-disk cache keeps a kitchen (the root is read from the environment now)."""
     root = Path(os.environ.get(CACHE_ENV) or DEFAULT_CACHE_ROOT).expanduser()
-    version = _generator().GENERATOR_VERSION
+    version = GENERATOR_VERSION
     return root / "kitchens" / f"v{version}" / f"{_check_id(kitchen_id)}.npz"
 
 
@@ -104,7 +104,7 @@ def _save(kitchen: Kitchen, path: Path) -> None:
     payload["meta_names"] = np.array(kitchen.entity_name)
     payload["meta_xml"] = np.frombuffer(kitchen.mjcf_xml.encode(), dtype=np.uint8)
     payload["meta_digest"] = np.array(kitchen.digest())
-    payload["meta_version"] = np.array(_generator().GENERATOR_VERSION, dtype=np.int64)
+    payload["meta_version"] = np.array(GENERATOR_VERSION, dtype=np.int64)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -120,7 +120,7 @@ def _load(path: Path, seed: int) -> Kitchen | None:
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files if not k.startswith("meta_")}
-            version = _generator().GENERATOR_VERSION
+            version = GENERATOR_VERSION
             if str(z["meta_seed"]) != str(seed) or int(z["meta_version"]) != version:
                 return None
             for a in arrays.values():
@@ -151,7 +151,7 @@ def _pinned_digests() -> dict[str, str]:
         data = json.loads(path.read_text())
     except (OSError, ValueError):
         return {}
-    if data.get("generator_version") != _generator().GENERATOR_VERSION:
+    if data.get("generator_version") != GENERATOR_VERSION:
         return {}
     return dict(data.get("digests", {}))
 

@@ -28,9 +28,8 @@ import numpy as np
 
 from benchmark import catalogue as cat
 from benchmark.kitchens import mjcf_builder, navigation, visibility
-from benchmark.kitchens.kitchen import Kitchen
+from benchmark.kitchens.kitchen import GENERATOR_VERSION, Kitchen
 
-GENERATOR_VERSION = 1
 PINNED_DIGESTS_PATH = Path(__file__).with_name("pinned_digests.json")
 N_PINNED = 30
 

@@ -21,6 +21,9 @@ import numpy as np
 
 from benchmark import catalogue as cat
 
+# Version of the kitchen generator: bump it (and regenerate pinned_digests.json) whenever a change
+# alters any generated kitchen. Here, not in the generator, so loading cached kitchens needs no MuJoCo.
+GENERATOR_VERSION = 1
 CELL_SIZE = 0.25  # metres per navigation grid cell
 EYE_HEIGHT = 1.5  # agents' eye height for line of sight (m)
 BODY_HEIGHT = 1.2  # where an agent's body is looked at (m)

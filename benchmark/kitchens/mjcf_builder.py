@@ -12,10 +12,17 @@ layout, numbers are rounded, and there are no assets.
 
 from __future__ import annotations
 
+import os
 from typing import TYPE_CHECKING
 
 import numpy as np
-from dm_control import mjcf
+
+# Building MJCF needs no OpenGL: on a headless machine, tell dm_control not to probe for a display
+# (it would warn on every import). Set MUJOCO_GL yourself to render.
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "disable")
+
+from dm_control import mjcf  # noqa: E402
 
 if TYPE_CHECKING:
     from benchmark.kitchens.generator import Layout

@@ -292,8 +292,11 @@ def goal_necessity(
     parent: np.ndarray,
     spot: np.ndarray,
     capability: np.ndarray,
+    satisfied: np.ndarray | None = None,
 ) -> np.ndarray:
-    """A goal is necessary iff the main agent alone could not achieve it (SPEC 5)."""
+    """A goal is necessary iff the main agent alone could not achieve it (SPEC 5). Goals flagged in
+    `satisfied` (see `satisfied_from_start`) need nobody, so they are not necessary (else HR could
+    never reach 1 for any helper)."""
     reach = float(capability[0]) + config.REACH_OFFSET
     beta = float(capability[1])
 
@@ -313,6 +316,29 @@ def goal_necessity(
             out[i] = cannot_get(obj) or bool(np.all(heights > reach))
         else:
             out[i] = bool(capability[dim[kind]] < config.ABILITY_THRESHOLD)
+    if satisfied is not None:
+        out &= ~satisfied
+    return out
+
+
+def satisfied_from_start(
+    goals: list[tuple[int, int, int]], parent: np.ndarray, is_open: np.ndarray, is_on: np.ndarray
+) -> np.ndarray:
+    """bool [G]: goals that hold at reset and that no earlier goal touches (no earlier goal is about
+    their entity), so the task passes them with nobody acting: credited to nobody."""
+    holds = {
+        T.G_GET: lambda o, r: False,  # nothing is held at the start
+        T.G_IN: lambda o, r: parent[o] == r,
+        T.G_ON: lambda o, r: parent[o] == r,
+        T.G_KEEP_OPEN: lambda o, r: bool(is_open[o]),
+        T.G_KEEP_CLOSE: lambda o, r: not is_open[o],
+        T.G_KEEP_ON: lambda o, r: bool(is_on[o]),
+        T.G_KEEP_OFF: lambda o, r: not is_on[o],
+    }
+    out = np.zeros(G, bool)
+    for i, (kind, obj, rec) in enumerate(goals):
+        touched = any(obj in (o, r) for _, o, r in goals[:i])
+        out[i] = bool(holds[kind](obj, rec)) and not touched
     return out
 
 
@@ -359,7 +385,10 @@ def make_episode(
         kitchen_id=int(kitchen.seed), task=task, capability_type=ctype, capability=cap,
         seed=int(seed), sub_seed=int(sub_seed), init_parent=parent, init_spot=spot,
         init_open=is_open, init_on=is_on, agent_cell=cells, agent_yaw=yaw, goals=goal_arr,
-        n_goals=len(goals), necessary=goal_necessity(kitchen, goals, parent, spot, cap),
+        n_goals=len(goals),
+        necessary=goal_necessity(
+            kitchen, goals, parent, spot, cap, satisfied_from_start(goals, parent, is_open, is_on)
+        ),
         cook_target=int(cook),
     )  # fmt: skip
 

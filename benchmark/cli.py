@@ -1,0 +1,357 @@
+"""The `benchmark` command line (typer + rich): run agents, compare them, inspect episodes/kitchens.
+
+User mistakes (unknown agent, bad ids, existing output...) print one red line and exit with status 2;
+Ctrl-C keeps every finished episode and says how to resume.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+app = typer.Typer(
+    help="smart-help-bench: score helper agents on the Smart Help benchmark.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+episodes_app = typer.Typer(help="Inspect or build episode manifests.", no_args_is_help=False)
+app.add_typer(episodes_app, name="episodes")
+console = Console()
+err = Console(stderr=True)
+
+
+class UserError(Exception):
+    pass
+
+
+def fail(message: str) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False)
+    raise typer.Exit(2)
+
+
+def parse_kitchens(text: str | None, flag: str = "--kitchens") -> list[int] | None:
+    """'test' | 'train' | '20,21,25-27' -> ids (None = the manifest's own)."""
+    from benchmark.kitchens import TEST_KITCHENS, TRAIN_KITCHENS
+
+    if text is None or text == "test":
+        return None if text is None else list(TEST_KITCHENS)
+    if text == "train":
+        return list(TRAIN_KITCHENS)
+    ids: list[int] = []
+    for part in text.split(","):
+        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
+        if not m:
+            raise UserError(f"{flag} {text!r}: use 'test', 'train' or ids like 20,21,25-27")
+        lo, hi = int(m[1]), int(m[2] or m[1])
+        if hi < lo:
+            raise UserError(f"{flag} {text!r}: empty range {lo}-{hi}")
+        ids.extend(range(lo, hi + 1))
+    return ids
+
+
+def _setup() -> None:
+    from benchmark.jaxcache import enable_compilation_cache
+
+    enable_compilation_cache()
+
+
+def _metrics_table(summary: dict, title: str) -> Table:
+    from benchmark.metrics import METRICS
+
+    table = Table(title=title, show_lines=False)
+    table.add_column("metric")
+    table.add_column("mean", justify="right")
+    table.add_column("± 95% CI", justify="right")
+    for m in METRICS:
+        v = summary[m]
+        fmt = (
+            (lambda x: "n/a" if x is None else f"{x:.2f}")
+            if m in ("Reward", "EL")
+            else (lambda x: "n/a" if x is None else f"{x:.3f}")
+        )
+        table.add_row(m, fmt(v["mean"]), fmt(v["ci95"]))
+    return table
+
+
+def _run_one(agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet):
+    from benchmark import manifest as mf
+    from benchmark.runner import evaluate
+
+    man = mf.load_manifest(manifest)
+    n = len(mf.select(man, seeds, parse_kitchens(kitchens)))
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", agent)[-60:]
+    out = (
+        Path(out)
+        if out
+        else Path("results") / f"{safe}_{backend}_s{seeds}_{time.strftime('%Y%m%d-%H%M%S')}"
+    )
+    progress = Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("SR {task.fields[sr]}"), TimeRemainingColumn(), console=err, disable=quiet,
+    )  # fmt: skip
+    stats = {"done": 0, "ok": 0}
+    with progress:
+        task = progress.add_task(f"{agent} ({backend})", total=n, sr="-")
+
+        def on_record(r):
+            stats["done"] += 1
+            stats["ok"] += bool(r["success"])
+            progress.update(task, advance=1, sr=f"{stats['ok'] / stats['done']:.2f}")
+
+        try:
+            result = evaluate(
+                agent, seeds=seeds, kitchens=parse_kitchens(kitchens), backend=backend, jobs=jobs,
+                out_dir=out, resume=resume, manifest=manifest, on_record=on_record,
+            )  # fmt: skip
+        except KeyboardInterrupt:
+            progress.stop()
+            fail(
+                f"interrupted: the finished episodes are saved in {out}/episodes.jsonl; continue "
+                f"with: benchmark run --agent {agent} --seeds {seeds} --out {out} --resume"
+            )
+    return result
+
+
+def _guard(fn, *args, **kwargs):
+    from agents.registry import AgentSpecError
+    from benchmark.manifest import ManifestError
+    from benchmark.runner import RunError
+
+    try:
+        return fn(*args, **kwargs)
+    except (UserError, AgentSpecError, ManifestError, RunError) as e:
+        fail(str(e))
+
+
+AgentOpt = Annotated[
+    str,
+    typer.Option("--agent", "-a", help="registered name, path/to/file.py:Class or module:Class"),
+]
+SeedsOpt = Annotated[int, typer.Option(help="number of seeds per episode (manifest has 5)")]
+BackendOpt = Annotated[str, typer.Option(help="simulation backend: kernel")]
+KitchensOpt = Annotated[
+    str | None, typer.Option(help="'test' (default), 'train' or ids like 20,21,25-27")
+]
+JobsOpt = Annotated[
+    int, typer.Option(help="worker processes (results are identical for any value)")
+]
+ManifestOpt = Annotated[
+    Path | None, typer.Option(help="episode manifest JSON (default: the official test_v1)")
+]
+
+
+@app.command()
+def run(
+    agent: AgentOpt = "oracle_necessary",
+    seeds: SeedsOpt = 3,
+    backend: BackendOpt = "kernel",
+    kitchens: KitchensOpt = None,
+    jobs: JobsOpt = 1,
+    out: Annotated[
+        Path | None, typer.Option(help="output directory (default results/<agent>_...)")
+    ] = None,
+    resume: Annotated[bool, typer.Option(help="continue the run in --out")] = False,
+    manifest: ManifestOpt = None,
+    quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
+) -> None:
+    """Score an agent on the protocol episodes; print SR, GSR, HN, HR, Reward, EL, SPL."""
+    _setup()
+    result = _guard(_run_one, agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet)
+    cfg = result.config
+    title = (
+        f"{agent}{' [oracle]' if cfg['oracle'] else ''} · {cfg['n_episodes']} episodes · {backend}"
+    )
+    console.print(_metrics_table(result.summary, title))
+    if result.summary["n_errors"]:
+        err.print(f"[yellow]{result.summary['n_errors']} episodes failed with an agent error "
+                  f"(see 'error' in {result.out_dir}/episodes.jsonl)[/]")  # fmt: skip
+    console.print(f"results: {result.out_dir}")
+
+
+@app.command()
+def agents() -> None:
+    """List the registered agents."""
+    from agents import list_agents
+
+    table = Table(title="agents (oracles know hidden state and are not ranked)")
+    table.add_column("name")
+    table.add_column("oracle")
+    table.add_column("description")
+    for name, description, oracle in list_agents():
+        table.add_row(name, "yes" if oracle else "", description)
+    console.print(table)
+
+
+@app.command("table")
+def table_cmd(
+    agents_: Annotated[
+        str, typer.Option("--agents", help="comma-separated agent specs")
+    ] = "random,wait,oracle_necessary",
+    seeds: SeedsOpt = 3,
+    backend: BackendOpt = "kernel",
+    kitchens: KitchensOpt = None,
+    jobs: JobsOpt = 1,
+    out: Annotated[Path, typer.Option(help="directory for the runs and table.md/table.csv")] = Path(
+        "results/table"
+    ),
+    manifest: ManifestOpt = None,
+) -> None:
+    """Run several agents and print the paper-style comparison table (markdown and CSV)."""
+    from benchmark.metrics import METRICS
+
+    _setup()
+    names = [a.strip() for a in agents_.split(",") if a.strip()]
+    if not names:
+        fail("--agents is empty")
+    rows = []
+    for name in names:
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", name)[-60:]
+        run_dir = out / safe
+        resume = (run_dir / "episodes.jsonl").exists()
+        result = _guard(
+            _run_one, name, seeds, backend, kitchens, jobs, run_dir, resume, manifest, False
+        )
+        rows.append((name, result.config["oracle"], result.summary))
+    header = ["agent", *METRICS]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(["agent", "oracle", *[f"{m}{s}" for m in METRICS for s in ("", "_ci95")]])
+    for name, oracle, summary in rows:
+        cells = []
+        for m in METRICS:
+            v = summary[m]
+            mean = "n/a" if v["mean"] is None else f"{v['mean']:.3f}"
+            ci = "" if v["ci95"] is None else f" ± {v['ci95']:.3f}"
+            cells.append(mean + ci)
+        lines.append(f"| {name}{' (oracle)' if oracle else ''} | " + " | ".join(cells) + " |")
+        writer.writerow([name, oracle, *[summary[m][s] for m in METRICS for s in ("mean", "ci95")]])
+    out.mkdir(parents=True, exist_ok=True)
+    markdown = "\n".join(lines) + "\n"
+    (out / "table.md").write_text(markdown)
+    (out / "table.csv").write_text(buf.getvalue())
+    console.print(markdown, highlight=False, markup=False)
+    console.print(f"written: {out / 'table.md'}, {out / 'table.csv'}")
+
+
+@episodes_app.callback(invoke_without_command=True)
+def episodes(
+    ctx: typer.Context,
+    manifest: ManifestOpt = None,
+    index: Annotated[int | None, typer.Option(help="show one episode in full")] = None,
+) -> None:
+    """Show the episode manifest: counts per task-capability pair and d_i, or one episode."""
+    if ctx.invoked_subcommand:
+        return
+    from benchmark import manifest as mf
+
+    man = _guard(mf.load_manifest, manifest)
+    entries = man["episodes"]
+    if index is not None:
+        if not 0 <= index < len(entries):
+            fail(f"--index {index} out of range 0..{len(entries) - 1}")
+        _show_episode(entries[index])
+        return
+    console.print(f"manifest [bold]{man['name']}[/] · {len(entries)} episodes · seeds {man['seeds']} "
+                  f"· sha256 {man['hash'][:16]}…")  # fmt: skip
+    table = Table()
+    for col in ("task", "capability", "episodes", "d_i min", "d_i mean", "d_i max", "exact"):
+        table.add_column(col, justify="right" if col not in ("task", "capability") else "left")
+    pairs: dict[tuple[str, str], list[dict]] = {}
+    for e in entries:
+        pairs.setdefault((e["task"], e["capability_type"]), []).append(e)
+    for (task, cap), es in pairs.items():
+        d = [e["min_steps"] for e in es if e["min_steps"] is not None]
+        table.add_row(
+            task, cap, str(len(es)), str(min(d)) if d else "-",
+            f"{sum(d) / len(d):.1f}" if d else "-", str(max(d)) if d else "-",
+            f"{sum(e['min_steps_exact'] for e in es)}/{len(es)}",
+        )  # fmt: skip
+    console.print(table)
+
+
+def _show_episode(entry: dict) -> None:
+    from benchmark.kitchens import load_kitchen
+    from benchmark.manifest import episode_of
+
+    ep = episode_of(entry)
+    kitchen = load_kitchen(ep.kitchen_id)
+    console.print(
+        f"[bold]episode {entry['index']}[/]: kitchen {ep.kitchen_id} ({kitchen.shape}), {ep.task}, "
+        f"capability {ep.capability_type} {ep.capability.tolist()}, seed {ep.seed} "
+        f"(sub-seed {ep.sub_seed}), d_i = {entry['min_steps']}"
+    )
+    for i, (g, nec) in enumerate(zip(ep.goal_strings(kitchen), ep.necessary, strict=False)):
+        console.print(f"  {i:>2}. {g}{'  [red]necessary[/]' if nec else ''}")
+
+
+@episodes_app.command("build")
+def episodes_build(
+    out: Annotated[Path, typer.Option(help="where to write the manifest JSON")],
+    kitchens: KitchensOpt = "test",
+    seeds: Annotated[int, typer.Option(help="seeds 0..N-1")] = 5,
+    name: Annotated[str, typer.Option(help="manifest name")] = "custom",
+) -> None:
+    """Build a manifest (test episodes with redraws and d_i) for any kitchens and seeds."""
+    from benchmark import manifest as mf
+
+    _setup()
+    ids = _guard(parse_kitchens, kitchens)
+    with Progress(TextColumn("building"), BarColumn(), MofNCompleteColumn(), console=err) as p:
+        task = p.add_task("build", total=None)
+        data = _guard(
+            mf.build_manifest, name, ids, range(seeds),
+            progress=lambda i, n: p.update(task, completed=i, total=n),
+        )  # fmt: skip
+    mf.write_manifest(data, out)
+    console.print(f"wrote {out}: {len(data['episodes'])} episodes")
+
+
+@app.command()
+def kitchens(
+    ids: Annotated[str, typer.Option(help="'test', 'train' or ids like 0-29")] = "0-29",
+    xml: Annotated[
+        Path | None, typer.Option(help="write the MJCF of the (single) kitchen here")
+    ] = None,
+) -> None:
+    """List kitchens (layout shape, room, fixtures, objects) or export one's MJCF."""
+    from benchmark.kitchens import kitchen_split, load_kitchen
+
+    chosen = _guard(parse_kitchens, ids, "--ids") or []
+    if xml is not None:
+        if len(chosen) != 1:
+            fail("--xml needs exactly one kitchen id, e.g. --ids 20")
+        xml.write_text(load_kitchen(chosen[0]).mjcf_xml)
+        console.print(f"wrote {xml}")
+        return
+    table = Table(title="kitchens")
+    for col in ("id", "split", "shape", "room (m)", "fixtures", "objects", "cells", "microwave"):
+        table.add_column(col)
+    for kid in chosen:
+        k = _guard(load_kitchen, kid)
+        mw = k.slots_of_type("Microwave")[0]
+        table.add_row(
+            str(kid), kitchen_split(kid), k.shape, "{:.2f} x {:.2f}".format(*k.room_size),
+            str(k.n_fixtures), str(k.n_objects), str(k.n_cells),
+            f"{'wall' if k.wall_mounted[mw] else 'counter'} (spot {k.spot_pos[mw, 0, 2]:.2f} m)",
+        )  # fmt: skip
+    console.print(table)
+
+
+def main() -> None:  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
