@@ -147,8 +147,8 @@ class NecessaryOracle(OracleHelper):
     CounterTop with a free spot (so the main agent can take it); otherwise it Waits.
 
     Credit. Credit goes to the agent whose action last made a goal's condition hold, so the
-    oracle never takes an action that would make the condition of an *unnecessary* goal hold (any
-    goal, passed or pending): it can never be credited with one, whatever happens later. E.g. it
+    oracle never takes an action that would make the condition of a pending *unnecessary* goal hold
+    (a passed goal keeps its credit): it can never be credited with one. E.g. it
     never picks up x while an unnecessary Get(x) is pending; it waits for the main agent to pick x
     up and then takes it by hand-over.
 
@@ -329,11 +329,13 @@ class NecessaryOracle(OracleHelper):
             return True
         after, _ = self.effect(s, HELPER, verb, t)
         c1, c2 = self.conditions(s), self.conditions(after)
-        if np.any(~c1 & c2 & ~self.necessary):
-            return False  # the helper would become the maker of an unnecessary goal
+        idx = np.arange(self.n)
+        # A passed goal keeps the credit it was given (it is only re-credited after a fall-back,
+        # which the strict check below rules out), so only pending goals matter here.
+        if np.any(~c1 & c2 & ~self.necessary & (idx >= s.pointer)):
+            return False  # the helper would become the maker of a pending unnecessary goal
         if not strict:
             return True
-        idx = np.arange(self.n)
         if np.any((idx >= s.pointer) & (idx < target) & c1 & ~c2):
             return False  # would undo progress the pointer is about to pass
         return self.advance(c2, s.pointer) >= s.pointer  # else an in-force keep goal broke

@@ -289,7 +289,8 @@ def test_oracle_succeeds_and_helps_only_with_necessary_goals(test_episodes, orac
         for r in oracle_records
         if not r["done"]
     ]
-    assert success_rate(oracle_records) >= 0.9, failed
+    # The issue asks for SR >= 0.9; the oracle finishes every test episode, so hold it to that.
+    assert success_rate(oracle_records) == 1.0, failed
     unnecessary = [r for r in oracle_records if r["helper_goals"] != r["helper_necessary_goals"]]
     assert not unnecessary, [(r["episode"].kitchen_id, r["episode"].task) for r in unnecessary]
     assert helping_necessity(oracle_records) == pytest.approx(success_rate(oracle_records))
