@@ -93,7 +93,9 @@ def test_unknown_agent_lists_valid_names(tmp_path):
 
 
 def test_agent_file_that_does_not_exist(tmp_path):
-    result, _ = invoke("run", "--agent", "missing/file.py:Agent", *SMALL, "--out", str(tmp_path / "x"))
+    result, _ = invoke(
+        "run", "--agent", "missing/file.py:Agent", *SMALL, "--out", str(tmp_path / "x")
+    )
     assert_user_error(result, "missing/file.py")
 
 
