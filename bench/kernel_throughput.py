@@ -3,14 +3,15 @@
     python bench/kernel_throughput.py [--batch 256,1024,4096,16384] [--steps 30] [--kitchens 20-29]
 
 Each batch runs `jit(vmap)` over episodes of mixed kitchens inside `lax.scan`, with auto-reset of
-ended episodes to their start, a random helper drawing from the action mask, and the observation
-computed every step. The baseline is the same jitted step on a batch of 1 in the same run. A second
+ended episodes inside the step (`EnvConfig.auto_reset`), a random helper drawing uniformly from the
+action table, and the observation computed every step. The baseline is the same jitted step on a batch of 1 in the same run. A second
 table times each part of the step (expert, actions, progress, observation) on the best batch size.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -31,22 +32,18 @@ from benchmark.world.observe import observe
 
 
 def make_runner(env: SmartHelpEnv, steps: int):
-    cfg = env.config
+    """jit(vmap) of `steps` env-steps per episode, auto-reset inside the step (as in training)."""
+    cfg = dataclasses.replace(env.config, auto_reset=True)
 
     def one(ep, key):
         s0 = reset(env.bank, cfg, key, ep)
 
-        def body(carry, k):
-            s, n = carry
-            logits = jnp.where(s.obs.action_mask, 0.0, -jnp.inf)
-            a = jax.random.categorical(k, logits)
-            s = step(env.bank, cfg, s, a)
-            ended = s.terminated | s.truncated
-            s = jax.tree_util.tree_map(lambda a, b: jnp.where(ended, a, b), s0, s)
-            return (s, n + 1), None
+        def body(s, k):
+            a = jax.random.randint(k, (), 0, T.N_ACTIONS)  # a random helper over the whole table
+            return step(env.bank, cfg, s, a), s.terminated | s.truncated
 
-        (s, n), _ = jax.lax.scan(body, (s0, jnp.zeros((), jnp.int32)), jax.random.split(key, steps))
-        return s.world.step + n
+        s, ended = jax.lax.scan(body, s0, jax.random.split(key, steps))
+        return jnp.sum(ended) + s.world.step
 
     return jax.jit(jax.vmap(one))
 

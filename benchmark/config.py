@@ -66,3 +66,6 @@ class EnvConfig:
     max_steps: int = MAX_STEPS
     fov_deg: float = FOV_DEG
     view_range: float = VIEW_RANGE
+    # Restart an episode inside `step` when it ends (training loops): the returned state carries
+    # that step's reward/terminated/truncated/info and the restarted episode's world/observation.
+    auto_reset: bool = False

@@ -111,3 +111,26 @@ def test_same_episode_same_trajectory(seed, actions):
     t2 = trajectory(ENV.bank, ENV.episode(again), a)
     for x, y in zip(jax.tree_util.tree_leaves(t1), jax.tree_util.tree_leaves(t2), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_auto_reset_restarts_ended_episodes():
+    env = SmartHelpEnv([K], auto_reset=True)
+    ep = make_episode(K, "MakeCoffee", "full", 0)  # the main agent finishes alone
+    s = env.reset(jax.random.key(0), ep)
+    plain = ENV.reset(jax.random.key(0), ep)
+    lengths = []
+    for _ in range(2):
+        n = 0
+        while True:
+            s = env.step(s, 0)
+            n += 1
+            if bool(s.terminated) or bool(s.truncated):
+                break
+        lengths.append(n)
+        # The returned world is the restarted episode; the flags and metrics belong to the step.
+        assert int(s.world.step) == 0 and int(s.info["goals_achieved"]) == ep.n_goals
+        for x, y in zip(
+            jax.tree_util.tree_leaves(s.world), jax.tree_util.tree_leaves(plain.world), strict=True
+        ):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert lengths[0] == lengths[1] > 0

@@ -67,6 +67,11 @@ def episode_arrays(bank: KitchenBank, episodes: Episode | Sequence[Episode]) -> 
     return jax.tree_util.tree_map(lambda x: x[0], arrays) if single else arrays
 
 
+def keep_where(pred: jax.Array, a, b):
+    """Pytree select: a where pred else b."""
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
+
+
 def _metrics_info(ep: EpisodeArrays, w: World) -> dict[str, jnp.ndarray]:
     achieved = jnp.arange(G) < w.pointer
     by_helper = achieved & (w.credit == T.HELPER)
@@ -83,11 +88,8 @@ def _metrics_info(ep: EpisodeArrays, w: World) -> dict[str, jnp.ndarray]:
     }
 
 
-def reset(bank: KitchenBank, cfg: config.EnvConfig, key: jax.Array, ep: EpisodeArrays) -> State:
-    """Initial state of an episode. The kernel is deterministic given the episode; `key` is kept in
-    the signature for wrappers that randomise (see `reset_from_pool`)."""
-    del key
-    ep = ep.replace(in_force_at=rules.in_force_table(ep.goals, ep.n_goals))
+def initial_world(ep: EpisodeArrays, lambda_e: float) -> World:
+    """The world at the start of an episode (`ep.in_force_at` must be filled in)."""
     zeros2 = jnp.zeros(2, jnp.int32)
     w = World(
         parent=ep.init_parent,
@@ -110,8 +112,17 @@ def reset(bank: KitchenBank, cfg: config.EnvConfig, key: jax.Array, ep: EpisodeA
         done=jnp.zeros((), bool),
     )
     # Goals true from the start are achieved (credited to nobody) before anyone acts.
-    w, _, _ = rules.update_progress(ep, w, rules.goal_conditions(ep, w), T.NOBODY, cfg.lambda_e)
-    w = w.replace(done=rules.task_done(ep, w))
+    w, _, _ = rules.update_progress(ep, w, rules.goal_conditions(ep, w), T.NOBODY, lambda_e)
+    return w.replace(done=rules.task_done(ep, w))
+
+
+def reset(bank: KitchenBank, cfg: config.EnvConfig, key: jax.Array, ep: EpisodeArrays) -> State:
+    """Initial state of an episode. The kernel is deterministic given the episode; `key` is kept in
+    the functional signature for wrappers that randomise."""
+    del key
+    ep = ep.replace(in_force_at=rules.in_force_table(ep.goals, ep.n_goals))
+    w = initial_world(ep, cfg.lambda_e)
+    zeros2 = jnp.zeros(2, jnp.int32)
     info = {
         "main_action": jnp.zeros((), jnp.int32),
         "main_success": jnp.ones((), bool),
@@ -159,7 +170,8 @@ def step(bank: KitchenBank, cfg: config.EnvConfig, state: State, action: jax.Arr
     ).astype(jnp.float32)
     # An ended episode stays as it was. Select the (small) world and scalars only, then observe the
     # selected world once: selecting whole states (episode, observation) costs more than a step.
-    ended = state.terminated | state.truncated
+    # (With auto-reset the incoming state is never an ended one: its world was already reset.)
+    ended = jnp.zeros((), bool) if cfg.auto_reset else state.terminated | state.truncated
     keep = lambda old, new: jax.tree_util.tree_map(lambda a, b: jnp.where(ended, a, b), old, new)  # noqa: E731
     w_out = keep(w0, w2)
     info = {
@@ -169,13 +181,16 @@ def step(bank: KitchenBank, cfg: config.EnvConfig, state: State, action: jax.Arr
         "path_length": w2.last_path,
     }
     info = {**keep({k: state.info[k] for k in info}, info), **_metrics_info(ep, w_out)}
+    if cfg.auto_reset:  # Brax-style: flags and info of this step, world/obs of the restarted episode
+        restart = done | truncated
+        w_out = keep_where(restart, initial_world(ep, cfg.lambda_e), w_out)
     return State(
         world=w_out,
         episode=ep,
         obs=observe(bank, ep, w_out, cfg),
         reward=jnp.where(ended, 0.0, reward).astype(jnp.float32),
-        terminated=state.terminated | (~ended & done),
-        truncated=state.truncated | (~ended & truncated),
+        terminated=done if cfg.auto_reset else state.terminated | (~ended & done),
+        truncated=truncated if cfg.auto_reset else state.truncated | (~ended & truncated),
         info=info,
     )
 
