@@ -85,11 +85,17 @@ def _metrics_table(summary: dict, title: str) -> Table:
 
 
 def _run_one(agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet):
+    from benchmark import config
     from benchmark import manifest as mf
     from benchmark.runner import evaluate
 
     man = mf.load_manifest(manifest)
-    n = len(mf.select(man, seeds, parse_kitchens(kitchens)))
+    ids = parse_kitchens(kitchens)
+    known = {int(k) for k in man["kitchen_digests"]}
+    if manifest is None and ids is not None and not set(ids) <= known:
+        n = len(set(ids)) * len(config.TEST_PAIRS) * seeds  # built on the fly by the runner
+    else:
+        n = len(mf.select(man, seeds, ids))
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", agent)[-60:]
     out = (
         Path(out)
@@ -104,6 +110,14 @@ def _run_one(agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet
     with progress:
         task = progress.add_task(f"{agent} ({backend})", total=n, sr="-")
 
+        def on_build(ids):
+            progress.update(task, description=f"building episodes for kitchens {ids[0]}-{ids[-1]}")
+
+        def build_progress(i, total):
+            progress.update(task, completed=i * n // max(total, 1))
+            if i == total:
+                progress.update(task, completed=0, description=f"{agent} ({backend})")
+
         def on_record(r):
             stats["done"] += 1
             stats["ok"] += bool(r["success"])
@@ -111,8 +125,9 @@ def _run_one(agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet
 
         try:
             result = evaluate(
-                agent, seeds=seeds, kitchens=parse_kitchens(kitchens), backend=backend, jobs=jobs,
-                out_dir=out, resume=resume, manifest=manifest, on_record=on_record,
+                agent, seeds=seeds, kitchens=ids, backend=backend, jobs=jobs, out_dir=out,
+                resume=resume, manifest=manifest, on_record=on_record, on_build=on_build,
+                build_progress=build_progress,
             )  # fmt: skip
         except KeyboardInterrupt:
             progress.stop()

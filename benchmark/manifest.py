@@ -144,5 +144,43 @@ def select(
     ]
 
 
+def code_fingerprint() -> str:
+    """sha256 of the sources that define episodes and d_i (rules, sampling, search, config)."""
+    root = Path(__file__).resolve().parent
+    files = sorted((root / "world").glob("*.py")) + [root / "catalogue.py", root / "config.py"]
+    h = hashlib.sha256(f"gen{GENERATOR_VERSION}|schema{SCHEMA_VERSION}".encode())
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def cache_dir() -> Path:
+    import os
+
+    root = os.environ.get("SMART_HELP_CACHE") or "~/.cache/smart-help-bench"
+    return Path(root).expanduser() / "manifests"
+
+
+def protocol_manifest(
+    kitchens: Iterable[int],
+    seeds: int = DEFAULT_SEEDS,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """The protocol's episodes (14 test pairs, redraws, d_i) for any kitchens, e.g. the train ones.
+
+    Built once and cached on disk, keyed by the kitchens, the seeds and a fingerprint of the code
+    that defines episodes, so a cached manifest is never stale.
+    """
+    ks = sorted({int(k) for k in kitchens})
+    key = hashlib.sha256(f"{ks}|{seeds}|{code_fingerprint()}".encode()).hexdigest()[:20]
+    path = cache_dir() / f"protocol-{key}.json"
+    if not path.is_file():
+        label = ",".join(map(str, ks)) if len(ks) <= 6 else f"{ks[0]}-{ks[-1]} ({len(ks)} kitchens)"
+        data = build_manifest(f"protocol[{label}]", ks, range(seeds), progress)
+        write_manifest(data, path)
+    return load_manifest(path)
+
+
 def episode_of(entry: dict[str, Any]) -> Episode:
     return Episode.from_json(entry["episode"])

@@ -221,10 +221,13 @@ def evaluate(
     resume: bool = False,
     manifest: str | os.PathLike[str] | None = None,
     on_record: Callable[[dict[str, Any]], None] | None = None,
+    on_build: Callable[[list[int]], None] | None = None,
+    build_progress: Callable[[int, int], None] | None = None,
 ) -> RunResult:
     """Run `agent` (a registered name, `file.py:Class` or `module:Class`) on the protocol episodes.
 
     With `out_dir`, writes `config.json`, `episodes.jsonl` (as it goes) and `summary.json`.
+    Kitchens outside the official manifest get the same protocol built on the fly (cached).
     """
     from agents import make_agent
 
@@ -234,7 +237,15 @@ def evaluate(
         raise RunError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
     probe = make_agent(agent)  # fail fast on a bad spec, in this process
     man = mf.load_manifest(manifest)
-    entries = mf.select(man, seeds, kitchens)
+    wanted = None if kitchens is None else sorted({int(k) for k in kitchens})
+    known = {int(k) for k in man["kitchen_digests"]}
+    if manifest is None and wanted is not None and not set(wanted) <= known:
+        # Kitchens outside the official test manifest (e.g. the train split): the same protocol,
+        # built on the fly (and cached).
+        if on_build:
+            on_build(wanted)
+        man = mf.protocol_manifest(wanted, seeds, progress=build_progress)
+    entries = mf.select(man, seeds, wanted)
     run_config = {
         "agent": agent,
         "oracle": bool(getattr(probe, "oracle", False)),

@@ -141,7 +141,7 @@ def test_failing_agent_fails_its_episodes_and_the_run_goes_on(tmp_path, body, me
         (["--seeds", "0"], ["--seeds 0", "1..5"]),
         (["--seeds", "9"], ["--seeds 9"]),
         (["--kitchens", "abc"], ["--kitchens 'abc'"]),
-        (["--kitchens", "5"], ["[5]", "not in manifest"]),
+        (["--kitchens", "29-20"], ["empty range"]),
         (["--backend", "unity"], ["unknown backend", "kernel"]),
         (["--jobs", "0"], ["--jobs must be >= 1"]),
     ],
@@ -177,3 +177,14 @@ def test_table_prints_markdown_and_csv(tmp_path):
     assert md.startswith("| agent | SR | GSR | HN | HR | Reward | EL | SPL |")
     assert "| wait |" in md and "| random |" in md
     assert (out / "table.csv").read_text().splitlines()[0].startswith("agent,oracle,SR,SR_ci95")
+
+
+def test_kitchens_outside_the_manifest_get_the_protocol_built(tmp_path):
+    out = tmp_path / "train"
+    result, output = invoke("run", "--agent", "wait", "--seeds", "1", "--kitchens", "3", "--quiet",
+                            "--out", str(out))  # fmt: skip
+    assert result.exit_code == 0, output
+    config = json.loads((out / "config.json").read_text())
+    assert config["manifest"] == "protocol[3]" and config["kitchens"] == [3]
+    recs = records(out)
+    assert len(recs) == 14 and all(r["kitchen"] == 3 and not r["success"] for r in recs)
