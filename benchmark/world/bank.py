@@ -16,6 +16,8 @@ from flax import struct
 from benchmark import catalogue as cat
 from benchmark.kitchens.kitchen import UNREACHABLE, Kitchen
 
+MAX_COUNTERS = 4  # CounterTops per kitchen (the generator makes 2-3)
+
 
 def _round_up(n: int, m: int = 32) -> int:
     return max(m, -(-n // m) * m)
@@ -38,6 +40,7 @@ class KitchenBank:
     los_cell_loc: jnp.ndarray  # bool [K, C, L]
     los_cell_cell: jnp.ndarray  # bool [K, C, C]
     counter_mask: jnp.ndarray  # bool [K, F] fixtures where the main agent puts things down
+    counter_slots: jnp.ndarray  # int32 [K, MAX_COUNTERS] the same as a padded list (-1 = none)
 
     @property
     def size(self) -> int:
@@ -67,6 +70,7 @@ def build_bank(kitchens: Sequence[Kitchen]) -> KitchenBank:
     los_cl = np.zeros((K, C, L), bool)
     los_cc = np.zeros((K, C, C), bool)
     counter = np.zeros((K, F), bool)
+    counter_slots = np.full((K, MAX_COUNTERS), -1, np.int32)
     for i, k in enumerate(kitchens):
         n, nl = k.n_cells, k.n_locs
         cell_xy[i, :n] = k.cell_xy
@@ -74,6 +78,10 @@ def build_bank(kitchens: Sequence[Kitchen]) -> KitchenBank:
         los_cl[i, :n, :nl] = k.los_cell_loc
         los_cc[i, :n, :n] = k.los_cell_cell
         counter[i] = k.entity_type[:F] == cat.TYPE_ID["CounterTop"]
+        slots = np.flatnonzero(counter[i])
+        if len(slots) > MAX_COUNTERS:
+            raise ValueError(f"kitchen {k.seed} has {len(slots)} CounterTops (> {MAX_COUNTERS})")
+        counter_slots[i, : len(slots)] = slots
     stack = lambda name: np.stack([getattr(k, name) for k in kitchens])  # noqa: E731
     return KitchenBank(
         kitchen_ids=jnp.asarray([k.seed for k in kitchens], jnp.int32),
@@ -89,4 +97,5 @@ def build_bank(kitchens: Sequence[Kitchen]) -> KitchenBank:
         los_cell_loc=jnp.asarray(los_cl),
         los_cell_cell=jnp.asarray(los_cc),
         counter_mask=jnp.asarray(counter),
+        counter_slots=jnp.asarray(counter_slots),
     )

@@ -309,16 +309,19 @@ def expert_action(bank: KitchenBank, ep: EpisodeArrays, w: World) -> jnp.ndarray
     # Nearest counter with a free spot the main agent can reach (to put down what it holds).
     # Spots fill first-free, so a counter has a free spot iff it holds fewer objects than spots.
     row = ep.row
-    load = jnp.sum(w.parent[None, :] == jnp.arange(F)[:, None], axis=1)
-    reachable = bank.spot_pos[row, :, 0, 2] <= reach  # a counter's spots share one height
-    counters = bank.counter_mask[row]
-    usable = counters & (load < bank.n_spots[row]) & reachable
-    dist = bank.cell_dist[row, w.agent_cell[0], bank.interaction_cell[row]].astype(jnp.int32)
-    counter = jnp.where(
+    cs = bank.counter_slots[row]  # [MAX_COUNTERS], -1 padded
+    csc = jnp.maximum(cs, 0)
+    valid = cs >= 0
+    load = jnp.sum(w.parent[None, :] == cs[:, None], axis=1)
+    reachable = bank.spot_pos[row, csc, 0, 2] <= reach  # a counter's spots share one height
+    usable = valid & (load < bank.n_spots[row, csc]) & reachable
+    dist = bank.cell_dist[row, w.agent_cell[0], bank.interaction_cell[row, csc]].astype(jnp.int32)
+    pick = jnp.where(
         jnp.any(usable),
         jnp.argmin(jnp.where(usable, dist, 10_000)),
-        jnp.argmin(jnp.where(counters, dist, 10_000)),
+        jnp.argmin(jnp.where(valid, dist, 10_000)),
     )
+    counter = csc[pick]
     put_down = T.action_index(T.PUT) + counter
     carry_kind = (kind == T.G_GET) | (kind == T.G_IN) | (kind == T.G_ON)
     carry = jnp.where(
