@@ -114,7 +114,7 @@ ROW_FIELDS: dict[str, tuple[str, tuple[int, ...]]] = {
     "goal_receptacle_type": ("uint8", ()),
 }
 EPISODE_FIELDS: dict[str, tuple[str, tuple[int, ...]]] = {
-    "episode_kitchen": ("int16", ()),
+    "episode_kitchen": ("int32", ()),
     "episode_seed": ("int64", ()),  # sample_training_episode(load_kitchen(kitchen), seed)
     "episode_task": ("uint8", ()),  # config.TASKS
     "episode_capability_type": ("uint8", ()),  # config.CAPABILITY_TYPES
@@ -465,8 +465,8 @@ def build_dataset(
         raise ValueError(f"n_windows must be a positive integer, got {n_windows!r}")
     if isinstance(window, bool) or int(window) != window or not 1 <= window <= STEPS:
         raise ValueError(f"window must be an integer in 1..{STEPS}, got {window!r}")
-    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if isinstance(seed, bool) or int(seed) != seed or not 0 <= seed < 2**31:
+        raise ValueError(f"seed must be an integer in 0..2**31-1, got {seed!r}")
     n_windows, window, seed = int(n_windows), int(window), int(seed)
     ids = sorted({int(k) for k in kitchens})
     if not ids:
@@ -517,7 +517,7 @@ def build_dataset(
         chunks.append(rows)
         episodes.append(
             {
-                "episode_kitchen": np.asarray(arrays.kitchen_id)[:n_eps].astype(np.int16),
+                "episode_kitchen": np.asarray(arrays.kitchen_id)[:n_eps].astype(np.int32),
                 "episode_seed": seeds[:n_eps],
                 "episode_task": np.asarray(arrays.task_id)[:n_eps].astype(np.uint8),
                 "episode_capability_type": np.asarray(arrays.capability_type_id)[:n_eps].astype(
@@ -539,7 +539,10 @@ def build_dataset(
     arrays = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     arrays.update({k: np.concatenate([c[k] for c in episodes]) for k in episodes[0]})
     arrays.update(_labels(arrays, window))
-    assert set(np.unique(arrays["episode_kitchen"]).tolist()) <= set(ids)
+    used = set(np.unique(arrays["episode_kitchen"]).tolist())
+    if not used <= set(ids):
+        raise RuntimeError(f"generated kitchens {sorted(used)} outside the requested {ids}")
+    split_of(used)  # raises if training and test kitchens were mixed
     header = {
         "format": FORMAT,
         "schema_version": SCHEMA_VERSION,
@@ -645,7 +648,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (OSError, DatasetSchemaError) as e:
             err.print(f"[bold red]error:[/] {e}", highlight=False)
             return 2
-        console.print(ds.statistics_table(), highlight=False)
+        console.print(ds.statistics_table(), highlight=False, soft_wrap=True)
         return 0
 
     if args.out.exists() and not args.force:
@@ -669,7 +672,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     elapsed = time.perf_counter() - t0
     path = ds.save(args.out)
-    console.print(ds.statistics_table(), highlight=False)
+    console.print(ds.statistics_table(), highlight=False, soft_wrap=True)
     size = path.stat().st_size / 2**20
     console.print(f"\nwrote {path} ({size:.1f} MiB) in {elapsed:.1f} s", highlight=False)
     return 0

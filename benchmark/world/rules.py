@@ -92,6 +92,67 @@ class Locate:
         self.enclosed = (has_p1 & closed(p1c)) | (p1_obj & (q >= 0) & closed(jnp.maximum(q, 0)))
 
 
+# Affordances of each type as bits, so one gather answers every question about a type.
+_PICK_BIT, _RECEPTACLE_BIT, _OPEN_BIT, _TOGGLE_BIT, _OBJ_RECEPTACLE_BIT = 1, 2, 4, 8, 16
+_TYPE_BITS = jnp.asarray(
+    cat.IS_PICKUPABLE * _PICK_BIT
+    + cat.IS_RECEPTACLE * _RECEPTACLE_BIT
+    + cat.IS_OPENABLE * _OPEN_BIT
+    + cat.IS_TOGGLEABLE * _TOGGLE_BIT
+    + cat.IS_OBJECT_RECEPTACLE * _OBJ_RECEPTACLE_BIT,
+    jnp.int32,
+)
+
+
+def _has(bits: jnp.ndarray, bit: int) -> jnp.ndarray:
+    return (bits & bit) > 0
+
+
+class TargetView:
+    """`Locate` for one target slot, plus its own state, with few gathers: the per-slot integer
+    state is stacked so that one gather reads a whole row (under vmap on CPU every gather costs a
+    pass over the batch; this view needs five)."""
+
+    def __init__(self, bank: KitchenBank, ep: EpisodeArrays, w: World, t: jnp.ndarray, hand):
+        row = ep.row
+        rows = jnp.stack(
+            [ep.entity_type, w.parent, w.spot, w.holder, w.is_open.astype(jnp.int32),
+             w.is_on.astype(jnp.int32)],
+            axis=1,
+        )  # fmt: skip
+        r_t = rows[t]
+        self.type, p1, sp, self.holder = r_t[0], r_t[1], r_t[2], r_t[3]
+        self.is_open, self.is_on = r_t[4] > 0, r_t[5] > 0
+        has_p1 = p1 >= 0
+        p1_obj = has_p1 & (p1 >= F)
+        r_p = rows[jnp.maximum(p1, 0)]
+        q, p1_spot, q_holder, p1_open = r_p[1], r_p[2], r_p[3], r_p[4] > 0
+        r_q = rows[jnp.maximum(q, 0)]
+        types = jnp.stack([self.type, r_p[0], r_q[0], ep.entity_type[jnp.maximum(hand, 0)]])
+        bits = _TYPE_BITS[types]
+        self.bits, self.hand_bits = bits[0], bits[3]
+        # Position: a fixture's centre; a held object in the hand; else its (root) spot, plus the
+        # offset on the plate/pan it rests on.
+        holder_any = jnp.where(self.holder > 0, self.holder, jnp.where(p1_obj, q_holder, 0))
+        hand_xy = bank.cell_xy[row, w.agent_cell[jnp.clip(holder_any - 1, 0, 1)]]
+        hand_pos = jnp.concatenate([hand_xy, jnp.full((1,), HAND_HEIGHT, jnp.float32)])
+        f_idx = jnp.where(p1_obj, q, p1)
+        k_idx = jnp.where(p1_obj, p1_spot, sp)
+        base = bank.spot_pos[row, jnp.clip(f_idx, 0, F - 1), jnp.maximum(k_idx, 0)]
+        offset = jnp.where(p1_obj, _OBJ_SPOT_OFF[r_p[0], jnp.maximum(sp, 0)], 0.0)
+        nested_in_hand = (self.holder == 0) & (holder_any > 0)
+        obj_pos = jnp.where(
+            holder_any > 0, hand_pos + jnp.where(nested_in_hand, offset, 0.0), base + offset
+        )
+        fixture_pos = bank.fixture_pos[row, jnp.minimum(t, F - 1)]
+        self.pos = jnp.where(t < F, fixture_pos, obj_pos)
+        self.root_fixture = jnp.where(p1_obj, q, jnp.where(has_p1, p1, -1))
+        self.root_holder = jnp.where(p1_obj, q_holder, self.holder)
+        closed_p1 = _has(bits[1], _OPEN_BIT) & ~p1_open
+        closed_q = _has(bits[2], _OPEN_BIT) & (r_q[4] == 0)
+        self.enclosed = (has_p1 & closed_p1) | (p1_obj & (q >= 0) & closed_q)
+
+
 def lift_mass(ep: EpisodeArrays, w: World, t: jnp.ndarray) -> jnp.ndarray:
     """Mass lifted when picking t up: itself plus what rests in/on it."""
     masses = _MASS[ep.entity_type]
@@ -99,10 +160,10 @@ def lift_mass(ep: EpisodeArrays, w: World, t: jnp.ndarray) -> jnp.ndarray:
 
 
 def free_spot(
-    bank: KitchenBank, ep: EpisodeArrays, w: World, r: jnp.ndarray, r_z: jnp.ndarray
+    bank: KitchenBank, ep: EpisodeArrays, w: World, r: jnp.ndarray, r_z, rtype
 ) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
-    """(first free spot index of receptacle r, whether one exists, its height); r_z = z of r."""
-    rtype = ep.entity_type[r]
+    """(first free spot index of receptacle r, whether one exists, its height); r_z, rtype = z and
+    type of r."""
     n_spots = jnp.where(r < F, bank.n_spots[ep.row, jnp.minimum(r, F - 1)], _OBJ_N_SPOTS[rtype])
     ks = jnp.arange(S)
     occupied = jnp.any((w.parent == r)[:, None] & (w.spot[:, None] == ks[None, :]), axis=0)
@@ -148,37 +209,38 @@ def apply_action(
     a = jnp.where(in_table, action, 0)
     verb = jnp.where(a == 0, T.WAIT, 1 + (a - 1) // N)
     t = jnp.where(a == 0, 0, (a - 1) % N)
-    loc = Locate(bank, ep, w, t)
-    ttype = ep.entity_type[t]
+    hand = w.held[agent]
+    loc = TargetView(bank, ep, w, t, hand)
+    ttype, bits = loc.type, loc.bits
     present = ttype != 0
     reach = capability[0] + config.REACH_OFFSET
     able = capability[2:] >= config.ABILITY_THRESHOLD  # open, close, on, off
-    hand = w.held[agent]
     empty_hand = hand < 0
+    t_open, t_on = loc.is_open, loc.is_on
 
     # PickUp: hand empty, pickupable, not behind a closed door, capability; hand-over from the other.
-    from_other = w.holder[t] == other + 1
+    from_other = loc.holder == other + 1
     lift_ok = lift_mass(ep, w, t) <= capability[1]
     free_pick = (loc.root_holder == T.NOBODY) & lift_ok & (loc.pos[2] <= reach)
     pick_ok = (
-        (verb == T.PICKUP) & present & _PICKUPABLE[ttype] & empty_hand & ~loc.enclosed
+        (verb == T.PICKUP) & present & _has(bits, _PICK_BIT) & empty_hand & ~loc.enclosed
         & (t != forbidden) & jnp.where(from_other, lift_ok, free_pick)
     )  # fmt: skip
     # Put: holding something; an open (if openable), free, reachable receptacle not in a hand.
-    k_free, has_free, spot_z = free_spot(bank, ep, w, t, loc.pos[2])
-    hand_c = jnp.maximum(hand, 0)
-    nests = (t >= F) & _OBJ_RECEPTACLE[ep.entity_type[hand_c]]  # no receptacle in a receptacle
+    k_free, has_free, spot_z = free_spot(bank, ep, w, t, loc.pos[2], ttype)
+    nests = (t >= F) & _has(loc.hand_bits, _OBJ_RECEPTACLE_BIT)  # no receptacle in a receptacle
+    openable = _has(bits, _OPEN_BIT)
     put_ok = (
-        (verb == T.PUT) & present & ~empty_hand & _RECEPTACLE[ttype] & (t != hand)
-        & (loc.root_holder == T.NOBODY) & ~loc.enclosed & (~_OPENABLE[ttype] | w.is_open[t])
+        (verb == T.PUT) & present & ~empty_hand & _has(bits, _RECEPTACLE_BIT) & (t != hand)
+        & (loc.root_holder == T.NOBODY) & ~loc.enclosed & (~openable | t_open)
         & ~nests & has_free & (spot_z <= reach)
     )  # fmt: skip
-    interlock = (ttype == _MICROWAVE) & w.is_on[t]
-    open_ok = (verb == T.OPEN) & _OPENABLE[ttype] & ~w.is_open[t] & able[0] & ~interlock
-    close_ok = (verb == T.CLOSE) & _OPENABLE[ttype] & w.is_open[t] & able[1]
-    door_shut = ~((ttype == _MICROWAVE) & w.is_open[t])
-    on_ok = (verb == T.TOGGLE_ON) & _TOGGLEABLE[ttype] & ~w.is_on[t] & able[2] & door_shut
-    off_ok = (verb == T.TOGGLE_OFF) & _TOGGLEABLE[ttype] & w.is_on[t] & able[3]
+    microwave = ttype == _MICROWAVE
+    toggleable = _has(bits, _TOGGLE_BIT)
+    open_ok = (verb == T.OPEN) & openable & ~t_open & able[0] & ~(microwave & t_on)  # interlock
+    close_ok = (verb == T.CLOSE) & openable & t_open & able[1]
+    on_ok = (verb == T.TOGGLE_ON) & toggleable & ~t_on & able[2] & ~(microwave & t_open)
+    off_ok = (verb == T.TOGGLE_OFF) & toggleable & t_on & able[3]
     success = jnp.where(
         verb == T.WAIT, in_table, (pick_ok | put_ok | open_ok | close_ok | on_ok | off_ok) & present
     )
