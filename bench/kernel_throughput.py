@@ -4,7 +4,8 @@
 
 Each batch runs `jit(vmap)` over episodes of mixed kitchens inside `lax.scan`, with auto-reset of
 ended episodes inside the step (`EnvConfig.auto_reset`), a random helper drawing uniformly from the
-action table, and the observation computed every step. The baseline is the same jitted step on a batch of 1 in the same run. A second
+action table, and the whole observation computed every step (the final state, observation
+included, is the output, so XLA cannot drop any of it from the loop). The baseline is the same jitted step on a batch of 1 in the same run. A second
 table times each part of the step (expert, actions, progress, observation) on the best batch size.
 """
 
@@ -40,10 +41,12 @@ def make_runner(env: SmartHelpEnv, steps: int):
 
         def body(s, k):
             a = jax.random.randint(k, (), 0, T.N_ACTIONS)  # a random helper over the whole table
-            return step(env.bank, cfg, s, a), s.terminated | s.truncated
+            return step(env.bank, cfg, s, a), None
 
-        s, ended = jax.lax.scan(body, s0, jax.random.split(key, steps))
-        return jnp.sum(ended) + s.world.step
+        s, _ = jax.lax.scan(body, s0, jax.random.split(key, steps))
+        # Returning the final state (observation included) keeps XLA from dropping any part of
+        # the per-step computation from the loop.
+        return s
 
     return jax.jit(jax.vmap(one))
 

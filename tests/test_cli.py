@@ -188,3 +188,14 @@ def test_kitchens_outside_the_manifest_get_the_protocol_built(tmp_path):
     assert config["manifest"] == "protocol[3]" and config["kitchens"] == [3]
     recs = records(out)
     assert len(recs) == 14 and all(r["kitchen"] == 3 and not r["success"] for r in recs)
+
+
+def test_dataset_build_command(tmp_path):
+    out = tmp_path / "ds.npz"
+    result, output = invoke("dataset", "build", "--out", str(out), "--n", "500")
+    assert result.exit_code == 0, output
+    assert out.is_file() and "| total | 500 |" in output
+    assert_user_error(invoke("dataset", "build", "--out", str(out), "--n", "500")[0], "--force")
+    assert_user_error(
+        invoke("dataset", "build", "--out", str(tmp_path / "x.npz"), "--split", "dev")[0], "--split"
+    )
