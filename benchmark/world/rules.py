@@ -25,7 +25,6 @@ _RECEPTACLE = jnp.asarray(cat.IS_RECEPTACLE)
 _OPENABLE = jnp.asarray(cat.IS_OPENABLE)
 _TOGGLEABLE = jnp.asarray(cat.IS_TOGGLEABLE)
 _COOKABLE = jnp.asarray(cat.IS_COOKABLE)
-_OBJ_RECEPTACLE = jnp.asarray(cat.IS_OBJECT_RECEPTACLE)
 _MASS = jnp.asarray(cat.MASS_TABLE)
 _MICROWAVE = cat.TYPE_ID["Microwave"]
 _HEATERS = np.zeros(cat.N_TYPES, bool)
