@@ -29,6 +29,10 @@ episodes_app = typer.Typer(help="Inspect or build episode manifests.", no_args_i
 app.add_typer(episodes_app, name="episodes")
 dataset_app = typer.Typer(help="The opponent-model dataset (windows of helper observations).")
 app.add_typer(dataset_app, name="dataset")
+train_app = typer.Typer(help="Train the learned models (opponent model, helping policies).")
+app.add_typer(train_app, name="train")
+eval_app = typer.Typer(help="Evaluate the learned models on the held-out kitchens.")
+app.add_typer(eval_app, name="eval")
 console = Console()
 err = Console(stderr=True)
 
@@ -62,6 +66,26 @@ def parse_kitchens(text: str | None, flag: str = "--kitchens") -> list[int] | No
     return ids
 
 
+def parse_agent_args(items: list[str] | None) -> dict:
+    """['temperature=0.5', 'backend=openai'] -> {'temperature': 0.5, 'backend': 'openai'}.
+
+    Values are read as JSON where they parse (numbers, true/false, null, lists), else as strings.
+    """
+    import json
+
+    out: dict = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not key.isidentifier():
+            raise UserError(f"--agent-arg {item!r}: use KEY=VALUE, e.g. --agent-arg seed=1")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
 def _setup() -> None:
     from benchmark.jaxcache import enable_compilation_cache
 
@@ -86,10 +110,16 @@ def _metrics_table(summary: dict, title: str) -> Table:
     return table
 
 
-def _run_one(agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet):
+def _run_one(
+    agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet, agent_args=None,
+    record=None, record_episodes="all",
+):  # fmt: skip
     from benchmark import config
     from benchmark import manifest as mf
-    from benchmark.runner import evaluate
+    from benchmark.runner import RecordOptions, evaluate
+
+    agent_kwargs = parse_agent_args(agent_args)
+    record_opts = RecordOptions(str(record), record_episodes) if record is not None else None
 
     man = mf.load_manifest(manifest)
     ids = parse_kitchens(kitchens)
@@ -129,13 +159,14 @@ def _run_one(agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet
             result = evaluate(
                 agent, seeds=seeds, kitchens=ids, backend=backend, jobs=jobs, out_dir=out,
                 resume=resume, manifest=manifest, on_record=on_record, on_build=on_build,
-                build_progress=build_progress,
+                build_progress=build_progress, agent_kwargs=agent_kwargs, record=record_opts,
             )  # fmt: skip
         except KeyboardInterrupt:
             progress.stop()
+            args = "".join(f" --agent-arg {a}" for a in agent_args or [])
             fail(
                 f"interrupted: the finished episodes are saved in {out}/episodes.jsonl; continue "
-                f"with: benchmark run --agent {agent} --seeds {seeds} --out {out} --resume"
+                f"with: benchmark run --agent {agent}{args} --seeds {seeds} --out {out} --resume"
             )
     return result
 
@@ -155,8 +186,14 @@ AgentOpt = Annotated[
     str,
     typer.Option("--agent", "-a", help="registered name, path/to/file.py:Class or module:Class"),
 ]
+AgentArgOpt = Annotated[
+    list[str] | None,
+    typer.Option("--agent-arg", help="KEY=VALUE passed to the agent's constructor (repeatable)"),
+]
 SeedsOpt = Annotated[int, typer.Option(help="number of seeds per episode (manifest has 5)")]
-BackendOpt = Annotated[str, typer.Option(help="simulation backend: kernel")]
+BackendOpt = Annotated[
+    str, typer.Option(help="simulation backend (see `benchmark backends`): kernel, physics, mjx")
+]
 KitchensOpt = Annotated[
     str | None, typer.Option(help="'test' (default), 'train' or ids like 20,21,25-27")
 ]
@@ -181,10 +218,20 @@ def run(
     resume: Annotated[bool, typer.Option(help="continue the run in --out")] = False,
     manifest: ManifestOpt = None,
     quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
+    agent_arg: AgentArgOpt = None,
+    record: Annotated[
+        Path | None, typer.Option(help="write a rerun recording (.rrd) per episode into DIR")
+    ] = None,
+    record_episodes: Annotated[
+        str, typer.Option(help="which episodes to record (see docs/replay.md), e.g. 'first:5'")
+    ] = "all",
 ) -> None:
     """Score an agent on the protocol episodes; print SR, GSR, HN, HR, Reward, EL, SPL."""
     _setup()
-    result = _guard(_run_one, agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet)
+    result = _guard(
+        _run_one, agent, seeds, backend, kitchens, jobs, out, resume, manifest, quiet, agent_arg,
+        record, record_episodes,
+    )  # fmt: skip
     cfg = result.config
     title = (
         f"{agent}{' [oracle]' if cfg['oracle'] else ''} · {cfg['n_episodes']} episodes · {backend}"
@@ -223,8 +270,12 @@ def table_cmd(
         "results/table"
     ),
     manifest: ManifestOpt = None,
+    agent_arg: AgentArgOpt = None,
 ) -> None:
-    """Run several agents and print the paper-style comparison table (markdown and CSV)."""
+    """Run several agents and print the paper-style comparison table (markdown and CSV).
+
+    `--agent-arg` goes to every agent; give an agent its own arguments as NAME?KEY=VALUE&KEY=VALUE.
+    """
     from benchmark.metrics import METRICS
 
     _setup()
@@ -232,14 +283,16 @@ def table_cmd(
     if not names:
         fail("--agents is empty")
     rows = []
-    for name in names:
-        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", name)[-60:]
+    for label in names:
+        name, _, own = label.partition("?")
+        args = [*(agent_arg or []), *(a for a in own.split("&") if a)]
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", label)[-60:]
         run_dir = out / safe
         resume = (run_dir / "episodes.jsonl").exists()
         result = _guard(
-            _run_one, name, seeds, backend, kitchens, jobs, run_dir, resume, manifest, False
+            _run_one, name, seeds, backend, kitchens, jobs, run_dir, resume, manifest, False, args
         )
-        rows.append((name, result.config["oracle"], result.summary))
+        rows.append((label, result.config["oracle"], result.summary))
     header = ["agent", *METRICS]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     buf = io.StringIO()
@@ -398,6 +451,42 @@ def dataset_build(
     path = ds.save(out)
     console.print(ds.statistics_table(), markup=False, highlight=False)
     console.print(f"wrote {path}")
+
+
+@app.command()
+def backends() -> None:
+    """List the simulation backends installed."""
+    from benchmark.runner import BACKEND_CLASSES, BACKENDS, DEFAULT_BACKEND
+
+    for name, (module, cls) in BACKEND_CLASSES.items():
+        state = "default" if name == DEFAULT_BACKEND else ("installed" if name in BACKENDS else "-")
+        console.print(f"{name:8s} {state:10s} {module}.{cls}")
+
+
+# Command modules that add commands to `app`, `train_app` or `eval_app` when imported (each imports
+# this module). Listed here so `benchmark --help` shows them; a module not installed is skipped.
+PLUGIN_MODULES = (
+    "models.cli_opponent",  # train opponent, eval opponent
+    "models.cli_policy",  # train policy
+    "benchmark.replay.cli",  # replay
+    "benchmark.physics.cli",  # parity, render
+)
+
+
+def _load_plugins() -> None:
+    import importlib
+    import importlib.util
+
+    for name in PLUGIN_MODULES:
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except ModuleNotFoundError:
+            found = False
+        if found:
+            importlib.import_module(name)
+
+
+_load_plugins()
 
 
 def main() -> None:  # pragma: no cover

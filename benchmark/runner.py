@@ -28,8 +28,47 @@ import numpy as np
 from benchmark import config, metrics
 from benchmark import manifest as mf
 
-BACKENDS = ("kernel",)
 RECORD_SCHEMA = 1
+
+# Simulation backends: name -> (module, class). A backend class is built as `Env(kitchen_ids)` and
+# offers `kitchen(id)`, `episode(Episode) -> arrays`, `reset(key, arrays) -> State` and
+# `step(State, action) -> State` with the kernel's State fields (obs, world, info, reward,
+# terminated, truncated). A backend whose module is not installed is not offered.
+BACKEND_CLASSES: dict[str, tuple[str, str]] = {
+    "kernel": ("benchmark.world.env", "SmartHelpEnv"),
+    "physics": ("benchmark.physics.env", "PhysicsEnv"),
+    "mjx": ("benchmark.mjx.env", "MjxEnv"),
+}
+DEFAULT_BACKEND = "kernel"
+
+
+def available_backends() -> tuple[str, ...]:
+    import importlib.util
+
+    out = []
+    for name, (module, _) in BACKEND_CLASSES.items():
+        try:
+            if importlib.util.find_spec(module) is not None:
+                out.append(name)
+        except ModuleNotFoundError:
+            pass
+    return tuple(out)
+
+
+BACKENDS = available_backends()
+
+
+def check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise RunError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
+
+
+def make_backend_env(backend: str, kitchens: Iterable[int]) -> Any:
+    import importlib
+
+    check_backend(backend)
+    module, cls = BACKEND_CLASSES[backend]
+    return getattr(importlib.import_module(module), cls)(sorted(set(kitchens)))
 
 
 class RunError(ValueError):
@@ -42,18 +81,43 @@ def episode_seed(entry: dict[str, Any]) -> int:
     return int.from_bytes(hashlib.sha256(key.encode()).digest()[:4], "little")
 
 
+@dataclasses.dataclass(frozen=True)
+class RecordOptions:
+    """Episode recording (replay): where the .rrd files go and which episodes (a selection text)."""
+
+    out_dir: str
+    select: str = "all"
+
+
 class EpisodeRunner:
-    """Runs single episodes of one agent on one backend (one per process)."""
+    """Runs single episodes of one agent on one backend (one per process).
 
-    def __init__(self, agent_spec: str, backend: str = "kernel", kitchens: Iterable[int] = ()):
+    `agent` may be given as a ready object (e.g. the leaderboard's proxy to a sandboxed process);
+    otherwise it is built from `agent_spec` with `agent_kwargs`. With `record`, selected episodes
+    are recorded by `benchmark.replay` as they run.
+    """
+
+    def __init__(
+        self,
+        agent_spec: str,
+        backend: str = DEFAULT_BACKEND,
+        kitchens: Iterable[int] = (),
+        agent_kwargs: dict[str, Any] | None = None,
+        agent: Any = None,
+        record: RecordOptions | None = None,
+    ):
         from agents import make_agent
-        from benchmark.world.env import SmartHelpEnv
 
-        if backend not in BACKENDS:
-            raise RunError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
+        check_backend(backend)
         self.agent_spec, self.backend = agent_spec, backend
-        self.agent = make_agent(agent_spec)
-        self.env = SmartHelpEnv(sorted(set(kitchens)))
+        self.agent = agent if agent is not None else make_agent(agent_spec, **(agent_kwargs or {}))
+        self.env = make_backend_env(backend, kitchens)
+        self.record = record
+        self._selected = None
+        if record is not None:
+            from benchmark.replay import parse_selection
+
+            self._selected = parse_selection(record.select)
 
     @property
     def oracle(self) -> bool:
@@ -79,6 +143,11 @@ class EpisodeRunner:
         actions: list[int] = []
         main_actions: list[int] = []
         total = 0.0
+        recorder = None
+        if self.record is not None and self._selected is not None and self._selected(entry):
+            from benchmark.replay import open_recorder
+
+            recorder = open_recorder(self.record.out_dir, entry, ep, kitchen, self.agent_spec)
         try:
             agent.episode_seed = episode_seed(entry)
             info = EpisodeInfo.from_kitchen(kitchen)
@@ -86,14 +155,19 @@ class EpisodeRunner:
                 agent.reset(info, HiddenInfo.from_episode(ep, kitchen))
             else:
                 agent.reset(info)
+            if recorder is not None:
+                recorder.on_reset(state, agent)
             while not (bool(state.terminated) or bool(state.truncated)):
                 obs = to_numpy(state.obs)
                 raw = agent.act(obs, to_numpy(state.world)) if oracle else agent.act(obs)
                 action = _check_action(raw)
+                previous = state
                 state = self.env.step(state, action)
                 actions.append(action)
                 main_actions.append(int(state.info["main_action"]))
                 total += float(state.reward)
+                if recorder is not None:
+                    recorder.on_step(previous, action, state, agent)
         except Exception as e:  # the agent failed: record it, keep the run going
             tb = traceback.extract_tb(e.__traceback__)
             where = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}" if tb else ""
@@ -116,6 +190,11 @@ class EpisodeRunner:
         beliefs = getattr(agent, "beliefs", None)
         if callable(beliefs) and (b := _safe(beliefs)) is not None:
             record["beliefs"] = b
+        extra = getattr(agent, "episode_stats", None)  # e.g. the LLM helper's parse failures
+        if callable(extra) and (x := _safe(extra)) is not None:
+            record["agent_stats"] = x
+        if recorder is not None:
+            recorder.close(record)
         return record
 
 
@@ -148,12 +227,18 @@ def _check_action(raw: Any) -> int:
 _WORKER: EpisodeRunner | None = None
 
 
-def _init_worker(agent_spec: str, backend: str, kitchens: list[int]) -> None:
+def _init_worker(
+    agent_spec: str,
+    backend: str,
+    kitchens: list[int],
+    agent_kwargs: dict[str, Any] | None,
+    record: RecordOptions | None,
+) -> None:
     global _WORKER
     from benchmark.jaxcache import enable_compilation_cache
 
     enable_compilation_cache()
-    _WORKER = EpisodeRunner(agent_spec, backend, kitchens)
+    _WORKER = EpisodeRunner(agent_spec, backend, kitchens, agent_kwargs, record=record)
 
 
 def _work(entry: dict[str, Any]) -> dict[str, Any]:
@@ -162,19 +247,25 @@ def _work(entry: dict[str, Any]) -> dict[str, Any]:
 
 
 def iter_records(
-    agent_spec: str, entries: list[dict[str, Any]], backend: str = "kernel", jobs: int = 1
+    agent_spec: str,
+    entries: list[dict[str, Any]],
+    backend: str = DEFAULT_BACKEND,
+    jobs: int = 1,
+    agent_kwargs: dict[str, Any] | None = None,
+    record: RecordOptions | None = None,
 ) -> Iterator[dict[str, Any]]:
     """Records of the given entries, in order; `jobs` worker processes (1 = in this process)."""
     if not entries:
         return
     kitchens = sorted({e["kitchen"] for e in entries})
     if jobs <= 1:
-        runner = EpisodeRunner(agent_spec, backend, kitchens)
+        runner = EpisodeRunner(agent_spec, backend, kitchens, agent_kwargs, record=record)
         for entry in entries:
             yield runner.run(entry)
         return
     ctx = mp.get_context("spawn")
-    with ctx.Pool(jobs, initializer=_init_worker, initargs=(agent_spec, backend, kitchens)) as pool:
+    initargs = (agent_spec, backend, kitchens, agent_kwargs, record)
+    with ctx.Pool(jobs, initializer=_init_worker, initargs=initargs) as pool:
         yield from pool.imap(_work, entries, chunksize=1)
 
 
@@ -215,7 +306,7 @@ def evaluate(
     agent: str,
     seeds: int = mf.DEFAULT_SEEDS,
     kitchens: Iterable[int] | None = None,
-    backend: str = "kernel",
+    backend: str = DEFAULT_BACKEND,
     jobs: int = 1,
     out_dir: str | os.PathLike[str] | None = None,
     resume: bool = False,
@@ -223,19 +314,26 @@ def evaluate(
     on_record: Callable[[dict[str, Any]], None] | None = None,
     on_build: Callable[[list[int]], None] | None = None,
     build_progress: Callable[[int, int], None] | None = None,
+    agent_kwargs: dict[str, Any] | None = None,
+    record: RecordOptions | None = None,
 ) -> RunResult:
     """Run `agent` (a registered name, `file.py:Class` or `module:Class`) on the protocol episodes.
 
-    With `out_dir`, writes `config.json`, `episodes.jsonl` (as it goes) and `summary.json`.
-    Kitchens outside the official manifest get the same protocol built on the fly (cached).
+    `agent_kwargs` go to the agent's constructor. With `out_dir`, writes `config.json`,
+    `episodes.jsonl` (as it goes) and `summary.json`. Kitchens outside the official manifest get the
+    same protocol built on the fly (cached). With `record`, selected episodes are saved as .rrd.
     """
     from agents import make_agent
 
     if jobs < 1:
         raise RunError(f"--jobs must be >= 1, got {jobs}")
-    if backend not in BACKENDS:
-        raise RunError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
-    probe = make_agent(agent)  # fail fast on a bad spec, in this process
+    check_backend(backend)
+    agent_kwargs = dict(agent_kwargs or {})
+    if record is not None:
+        from benchmark.replay import parse_selection
+
+        parse_selection(record.select)  # fail fast on a bad selection
+    probe = make_agent(agent, **agent_kwargs)  # fail fast on a bad spec, in this process
     man = mf.load_manifest(manifest)
     wanted = None if kitchens is None else sorted({int(k) for k in kitchens})
     known = {int(k) for k in man["kitchen_digests"]}
@@ -248,6 +346,7 @@ def evaluate(
     entries = mf.select(man, seeds, wanted)
     run_config = {
         "agent": agent,
+        "agent_args": agent_kwargs,
         "oracle": bool(getattr(probe, "oracle", False)),
         "backend": backend,
         "seeds": seeds,
@@ -270,8 +369,8 @@ def evaluate(
         out.mkdir(parents=True, exist_ok=True)
         if resume and (out / "config.json").exists():
             old = json.loads((out / "config.json").read_text())
-            for key in ("agent", "backend", "seeds", "manifest_hash", "kitchens"):
-                if old.get(key) != run_config[key]:
+            for key in ("agent", "agent_args", "backend", "seeds", "manifest_hash", "kitchens"):
+                if old.get(key, {} if key == "agent_args" else None) != run_config[key]:
                     raise RunError(
                         f"cannot resume {out}: its {key} is {old.get(key)!r}, this run's is "
                         f"{run_config[key]!r}"
@@ -285,14 +384,14 @@ def evaluate(
     records = list(done)
     handle = open(out / "episodes.jsonl", "a") if out is not None else None  # noqa: SIM115
     try:
-        for record in iter_records(agent, todo, backend, jobs):
-            records.append(record)
+        for rec in iter_records(agent, todo, backend, jobs, agent_kwargs, record):
+            records.append(rec)
             if handle is not None:
-                handle.write(json.dumps(record) + "\n")
+                handle.write(json.dumps(rec) + "\n")
                 handle.flush()
                 os.fsync(handle.fileno())
             if on_record:
-                on_record(record)
+                on_record(rec)
     finally:
         if handle is not None:
             handle.close()

@@ -181,7 +181,9 @@ def step(bank: KitchenBank, cfg: config.EnvConfig, state: State, action: jax.Arr
         "path_length": w2.last_path,
     }
     info = {**keep({k: state.info[k] for k in info}, info), **_metrics_info(ep, w_out)}
-    if cfg.auto_reset:  # Brax-style: flags and info of this step, world/obs of the restarted episode
+    if (
+        cfg.auto_reset
+    ):  # Brax-style: flags and info of this step, world/obs of the restarted episode
         restart = done | truncated
         w_out = keep_where(restart, initial_world(ep, cfg.lambda_e), w_out)
     return State(
