@@ -199,3 +199,36 @@ def test_dataset_build_command(tmp_path):
     assert_user_error(
         invoke("dataset", "build", "--out", str(tmp_path / "x.npz"), "--split", "dev")[0], "--split"
     )
+
+
+def test_agent_args_reach_the_constructor_and_resume_checks_them(tmp_path):
+    path = tmp_path / "agent.py"
+    path.write_text(
+        "class Fixed:\n"
+        "    def __init__(self, verb_index=0, label='x'):\n"
+        "        assert isinstance(verb_index, int) and isinstance(label, str)\n"
+        "        self.a = verb_index\n"
+        "    def reset(self, info):\n"
+        "        pass\n"
+        "    def act(self, obs):\n"
+        "        return self.a\n"
+    )
+    out = tmp_path / "run"
+    args = ["run", "--agent", f"{path}:Fixed", *SMALL, "--out", str(out)]
+    result, output = invoke(*args, "--agent-arg", "verb_index=0", "--agent-arg", "label=hello")
+    assert result.exit_code == 0, output
+    config = json.loads((out / "config.json").read_text())
+    assert config["agent_args"] == {"verb_index": 0, "label": "hello"}
+    # Resuming with other arguments is refused; a bad KEY=VALUE is a one-line error.
+    result, _ = invoke(*args, "--resume", "--agent-arg", "verb_index=1")
+    assert_user_error(result, "agent_args")
+    result, _ = invoke(*args[:-1], str(tmp_path / "other"), "--agent-arg", "novalue")
+    assert_user_error(result, "KEY=VALUE")
+    # A constructor that rejects the argument's type fails before any episode runs.
+    result, _ = invoke(*args[:-1], str(tmp_path / "bad"), "--agent-arg", "verb_index=zero")
+    assert_user_error(result, "constructing")
+
+
+def test_backends_command_lists_the_kernel():
+    result, output = invoke("backends")
+    assert result.exit_code == 0 and "kernel" in output and "default" in output
