@@ -1,0 +1,150 @@
+"""The learned helpers (SPEC 10; paper Table 1 and 2): `ours` (BaseModel-PL λe = 1), the ablations
+`basemodel`, `basemodel_wo_capability`, `basemodel_lambda1`, `basemodel_pl_lambda0`, and the
+End2end baselines `end2end_lambda0`, `end2end_lambda1`.
+
+Each loads its committed checkpoint `models/checkpoints/policy_<name>.msgpack` (written by
+`benchmark train policy --config models/configs/policy/<name>.json`) and, for the BaseModel
+variants, the frozen opponent model. Between `act` calls the agent keeps the LSTM state and the
+5-frame observation window (oldest first) that feeds the opponent model; `reset` clears both, so
+no memory crosses episodes. Actions are the argmax of the masked policy (`sample=true` draws from
+it instead, seeded per episode like the other stochastic agents).
+
+    benchmark run --agent ours --seeds 3
+    benchmark run --agent basemodel --agent-arg checkpoint=results/policy/basemodel/policy_basemodel.msgpack
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from agents.base import Helper
+from agents.baselines import check_seed, episode_rng
+from agents.registry import register
+from benchmark.world import types as T
+from benchmark.world.public import EpisodeInfo
+
+CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "models" / "checkpoints"
+_OPPONENTS: dict[Any, Any] = {}  # opponent entry (json) -> (spec, params): loaded once a process
+_STEPS: dict[Any, Any] = {}  # (policy config, opponent entry) -> jitted step
+
+
+def _opponent(entry: dict | None):
+    import json
+
+    from models.train_policy import make_opponent
+
+    k = json.dumps(entry, sort_keys=True)
+    if k not in _OPPONENTS:
+        _OPPONENTS[k] = make_opponent(entry)
+    return _OPPONENTS[k]
+
+
+def _jitted_step(policy_cfg, opp_key: str, opp_spec):
+    import jax
+    import jax.numpy as jnp
+
+    from models.features import observation_features
+    from models.policy import HelpPolicy
+    from models.ppo import opponent_features, push_window
+
+    k = (policy_cfg, opp_key)
+    if k in _STEPS:
+        return _STEPS[k]
+    policy = HelpPolicy(policy_cfg)
+
+    def step(params, opp_params, carry, window, valid, start, obs, key, sample):
+        obs = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], obs)
+        f = observation_features(obs)
+        opp = None
+        if opp_spec is not None:
+            window, valid = push_window(window, valid, obs, start)
+            opp = opponent_features(opp_spec, opp_params, window, valid)
+        carry, logits, _ = policy.apply(params, carry, f, opp, start)
+        action = jnp.where(
+            sample, jax.random.categorical(key, logits[0]), jnp.argmax(logits[0])
+        ).astype(jnp.int32)
+        return action, carry, window, valid
+
+    _STEPS[k] = jax.jit(step)
+    return _STEPS[k]
+
+
+class LearnedHelper(Helper):
+    """A trained helping policy loaded from its checkpoint (see the module docstring)."""
+
+    variant: ClassVar[str] = ""
+
+    def __init__(self, checkpoint: str | None = None, seed: int = 0, sample: bool = False):
+        import json
+
+        import jax
+
+        from models.policy import PolicyConfig, zero_carry
+        from models.train_policy import read_policy
+
+        path = Path(checkpoint) if checkpoint else CHECKPOINT_DIR / f"policy_{self.variant}.msgpack"
+        cfg, params, self.meta = read_policy(path)
+        self.checkpoint = str(path)
+        self.policy_cfg = PolicyConfig.from_dict(cfg["policy"])
+        self.params = {"params": params["params"]} if "params" in params else params
+        self.opp_spec, self.opp_params = _opponent(cfg.get("opponent"))
+        opp_key = json.dumps(cfg.get("opponent"), sort_keys=True)
+        self._step = _jitted_step(self.policy_cfg, opp_key, self.opp_spec)
+        self._zero = zero_carry(self.policy_cfg, 1)
+        self.seed = check_seed(seed, "seed")
+        self.sample = bool(sample)
+        self.episode_seed = 0  # set by the runner before each reset
+        self._key = jax.random.key(0)
+        self._reset_memory()
+
+    def _reset_memory(self) -> None:
+        self._carry = self._zero
+        self._window = None
+        self._valid = None
+        self._start = True
+
+    def reset(self, episode_info: EpisodeInfo) -> None:
+        import jax
+
+        self.episode_info = episode_info
+        self._reset_memory()
+        rng = episode_rng(self.seed, episode_info.kitchen_id, self.episode_seed)
+        self._key = jax.random.key(int(rng.integers(2**31)))
+
+    def act(self, observation: Any) -> int:
+        import jax
+        import jax.numpy as jnp
+
+        from models.ppo import empty_window
+
+        if self._start and self.opp_spec is not None:
+            batched = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], observation)
+            self._window, self._valid = empty_window(batched)
+        self._key, sub = jax.random.split(self._key)
+        action, self._carry, self._window, self._valid = self._step(
+            self.params, self.opp_params, self._carry, self._window, self._valid,
+            jnp.asarray([self._start]), observation, sub, self.sample,
+        )  # fmt: skip
+        self._start = False
+        a = int(np.asarray(action))
+        if not 0 <= a < T.N_ACTIONS:
+            raise ValueError(f"policy returned action {a}, outside 0..{T.N_ACTIONS - 1}")
+        return a
+
+
+VARIANTS = {
+    "ours": "full model: BaseModel-PL lambda_e=1 (opponent model + LSTM, progressive learning)",
+    "basemodel": "ablation: BaseModel (opponent model + LSTM, lambda_e=0)",
+    "basemodel_wo_capability": "ablation: BaseModel without the capability feature",
+    "basemodel_lambda1": "ablation: BaseModel trained with lambda_e=1 only",
+    "basemodel_pl_lambda0": "ablation: BaseModel-PL with lambda_e=0 in phase 2",
+    "end2end_lambda0": "End2end: MLP policy from the observation, PPO, lambda_e=0",
+    "end2end_lambda1": "End2end: MLP policy from the observation, PPO, lambda_e=1",
+}
+
+for _name, _desc in VARIANTS.items():
+    _cls = type(f"Learned_{_name}", (LearnedHelper,), {"variant": _name, "name": _name})
+    register(_name, _cls, description=_desc)

@@ -1,0 +1,438 @@
+"""PPO for the helping policy, fully jitted in the PureJaxRL style (SPEC 10; paper section 5.1).
+
+One `update` call = a rollout of `n_steps` steps in `n_envs` vmapped kernel kitchens (`lax.scan`),
+GAE, then `epochs` passes of clipped-PPO minibatch steps (optax). Everything inside is one compiled
+function of the runner state; the Python loop around it (`models.train_policy`) only logs.
+
+* Episodes: a pool of pre-sampled training episodes (`build_pool`: `sample_training_episode` on the
+  training kitchens, stacked `EpisodeArrays` on device). When an episode ends, `pool_step` resets
+  that env to a pool episode drawn uniformly at random (the kernel's own `auto_reset` restarts the
+  *same* episode, which would train on a fixed set of placements). The step's reward and
+  terminated/truncated flags are those of the ending episode; its observation is the new one's.
+* Recurrent state: the carry holds the LSTM state and, for models with the opponent model, the
+  5-frame observation window (`push_window`; oldest first, explicit input, never module state).
+  `start` flags the first observation of an episode: the policy zeroes its LSTM state there, and the
+  window is cleared before the new frame is pushed. The update re-scans each minibatch's sequences
+  from the rollout's initial LSTM state with the same `start` flags, so hidden states match the
+  rollout exactly (up to the parameter change).
+* Minibatches are sets of whole env sequences ([n_steps, n_envs / minibatches]).
+* The opponent model is frozen: its features are computed in the rollout under `stop_gradient`
+  with parameters passed in as an argument that no optimizer ever sees, and stored in the
+  trajectory (the update never re-runs it).
+* Rewards are multiplied by `reward_scale` for learning (the logged returns are unscaled).
+  Truncation at the step limit is treated as terminal (the step count is an input feature).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from benchmark import config as bconfig
+from benchmark.world import env as kenv
+from benchmark.world.bank import KitchenBank
+from benchmark.world.episodes import sample_training_episode
+from benchmark.world.state import EpisodeArrays, State
+from models.features import Features, observation_features
+from models.policy import HelpPolicy, PolicyConfig, zero_carry
+
+WINDOW = 5  # opponent-model window (frames)
+_POOL_TAG = 0x9_0_0_1  # mixes into pool episode seeds
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters of one training phase (every field is recorded in the config files)."""
+
+    n_envs: int = 1024
+    n_steps: int = 32  # rollout length per update (an episode is <= 30 steps)
+    updates: int = 100  # PPO iterations in this phase
+    epochs: int = 4
+    minibatches: int = 8
+    lr: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    reward_scale: float = 0.05  # rewards are O(20); value targets O(1)
+    lambda_e: float = 0.0  # weight of the unnecessary-help penalty in this phase
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PPOConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown PPO settings {sorted(unknown)}; valid: {sorted(known)}")
+        cfg = cls(**d)
+        if cfg.n_envs % cfg.minibatches:
+            raise ValueError(
+                f"n_envs ({cfg.n_envs}) must be divisible by minibatches ({cfg.minibatches})"
+            )
+        return cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class OpponentSpec:
+    """How the frozen opponent model feeds the policy. `apply(params, window, frame_valid)` returns
+    (goal_feature [B, Dg], capability_feature [B, Dc])."""
+
+    apply: Callable[[Any, Any, jax.Array], tuple[jax.Array, jax.Array]]
+    use_goal: bool = True
+    use_capability: bool = True
+
+
+def opponent_features(spec: OpponentSpec | None, params: Any, window: Any, valid: jax.Array):
+    """The policy's opponent input [B, D] (stop_gradient: the opponent model is frozen)."""
+    if spec is None:
+        return None
+    goal, cap = spec.apply(params, window, valid)
+    parts = ([goal] if spec.use_goal else []) + ([cap] if spec.use_capability else [])
+    if not parts:
+        return None
+    return jax.lax.stop_gradient(jnp.concatenate(parts, axis=-1).astype(jnp.float32))
+
+
+# --------------------------------------------------------------------------- episodes
+
+
+def pool_seeds(seed: int, n: int) -> np.ndarray:
+    ss = np.random.SeedSequence([_POOL_TAG, int(seed)])
+    return (ss.generate_state(n, np.uint64) >> np.uint64(33)).astype(np.int64)
+
+
+def build_pool(env: kenv.SmartHelpEnv, n: int, seed: int) -> EpisodeArrays:
+    """`n` training episodes on the environment's kitchens (episode j: kitchen j mod K), stacked."""
+    ks = env.kitchens
+    seeds = pool_seeds(seed, n)
+    eps = [sample_training_episode(ks[j % len(ks)], int(s)) for j, s in enumerate(seeds)]
+    return env.episode(eps)
+
+
+def _take(pool: EpisodeArrays, idx: jax.Array) -> EpisodeArrays:
+    return jax.tree_util.tree_map(lambda x: x[idx], pool)
+
+
+def pool_reset(bank, cfg, pool: EpisodeArrays, key: jax.Array) -> State:
+    """Reset one env to a pool episode drawn uniformly."""
+    n = pool.row.shape[0]
+    return kenv.reset(bank, cfg, key, _take(pool, jax.random.randint(key, (), 0, n)))
+
+
+def pool_step(bank, cfg, pool: EpisodeArrays, state: State, action, key) -> tuple[State, State]:
+    """`env.step`, then, where the episode ended, a fresh pool episode.
+
+    Returns (state to continue from, the stepped state): read this step's reward, terminated,
+    truncated and info from the second (the first carries the fresh episode's flags)."""
+    nxt = kenv.step(bank, cfg, state, action)
+    ended = nxt.terminated | nxt.truncated
+    fresh = pool_reset(bank, cfg, pool, key)
+    return kenv.keep_where(ended, fresh, nxt), nxt
+
+
+def pad_frame(obs):
+    """An all-padding frame like the opponent dataset's (zeros; -1 for 'no slot' fields)."""
+    z = jax.tree_util.tree_map(jnp.zeros_like, obs)
+    m1 = lambda x: jnp.full_like(x, -1)  # noqa: E731
+    return z.replace(
+        parent_slot=m1(obs.parent_slot),
+        helper=z.helper.replace(
+            held_slot=m1(obs.helper.held_slot), last_target=m1(obs.helper.last_target)
+        ),
+        main=z.main.replace(
+            held_slot=m1(obs.main.held_slot), last_target=m1(obs.main.last_target)
+        ),
+    )
+
+
+def empty_window(obs):
+    """Window [B, WINDOW, ...] of padding frames and its frame_valid [B, WINDOW] (all False)."""
+    pad = pad_frame(obs)
+    b = obs.step.shape[0]
+    window = jax.tree_util.tree_map(lambda x: jnp.repeat(x[:, None], WINDOW, axis=1), pad)
+    return window, jnp.zeros((b, WINDOW), bool)
+
+
+def push_window(window, valid: jax.Array, obs, start: jax.Array):
+    """Append frame `obs` [B, ...] (oldest first); where `start`, clear the window first."""
+    pad = pad_frame(obs)
+
+    def push(w, o, p):
+        keep = (~start).reshape((-1,) + (1,) * (w.ndim - 1))
+        old = jnp.where(keep, w, p[:, None])
+        return jnp.concatenate([old[:, 1:], o[:, None]], axis=1)
+
+    window = jax.tree_util.tree_map(push, window, obs, pad)
+    valid = jnp.concatenate([(valid & ~start[:, None])[:, 1:], jnp.ones_like(valid[:, :1])], 1)
+    return window, valid
+
+
+# --------------------------------------------------------------------------- runner state
+
+
+@struct.dataclass
+class RunnerState:
+    params: Any
+    opt_state: Any
+    env: State
+    carry: tuple[jax.Array, jax.Array]
+    window: Any  # Observation [B, WINDOW, ...] or None (no opponent model)
+    valid: jax.Array  # bool [B, WINDOW]
+    start: jax.Array  # bool [B]: env.obs is the first observation of an episode
+    ep_return: jax.Array  # float [B] unscaled return of the running episode
+    key: jax.Array
+
+
+@struct.dataclass
+class Transition:
+    feats: Features
+    opp: Any
+    start: jax.Array
+    action: jax.Array
+    logp: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    ep_return: jax.Array  # return of the episode that ended here (valid where done)
+    success: jax.Array
+    helper_goals: jax.Array
+    helper_necessary: jax.Array
+    n_necessary: jax.Array
+
+
+def make_optimizer(ppo: PPOConfig) -> optax.GradientTransformation:
+    """Adam with global-norm clipping; the learning rate is a hyperparameter in the optimizer state
+    so a later phase can change it and keep the moments."""
+    return optax.chain(
+        optax.clip_by_global_norm(ppo.max_grad_norm),
+        optax.inject_hyperparams(optax.adam)(learning_rate=ppo.lr, eps=1e-5),
+    )
+
+
+def set_lr(opt_state, lr: float):
+    """The optimizer state with a new learning rate (for the next phase)."""
+    clip, adam = opt_state
+    hp = dict(adam.hyperparams)
+    hp["learning_rate"] = jnp.asarray(lr, jnp.asarray(hp["learning_rate"]).dtype)
+    return (clip, adam._replace(hyperparams=hp))
+
+
+class PPO:
+    """PPO on vmapped kernel kitchens for one policy architecture and opponent spec.
+
+    `init(key, ppo_cfg)` makes parameters, optimizer and envs; `reset_envs` restarts the envs of a
+    state (after loading a checkpoint); `update(rs, ppo_cfg)` runs one iteration (jitted per config)
+    and returns (new state, metrics dict of scalars).
+    """
+
+    def __init__(
+        self,
+        bank: KitchenBank,
+        pool: EpisodeArrays,
+        policy_cfg: PolicyConfig,
+        opponent: OpponentSpec | None = None,
+        opponent_params: Any = None,
+    ):
+        self.bank, self.pool = bank, pool
+        self.policy_cfg = policy_cfg
+        self.policy = HelpPolicy(policy_cfg)
+        self.opponent, self.opponent_params = opponent, opponent_params
+        self._updates: dict[PPOConfig, Callable] = {}
+
+    # ---- setup
+    def _env_cfg(self, ppo: PPOConfig) -> bconfig.EnvConfig:
+        return bconfig.EnvConfig(lambda_e=float(ppo.lambda_e))
+
+    def _reset_all(self, key: jax.Array, n: int, ppo: PPOConfig) -> State:
+        cfg = self._env_cfg(ppo)
+        return jax.vmap(lambda k: pool_reset(self.bank, cfg, self.pool, k))(
+            jax.random.split(key, n)
+        )
+
+    def init_params(self, key: jax.Array, env_state: State) -> Any:
+        f = observation_features(env_state.obs)
+        opp = None
+        if self.opponent is not None:
+            window, valid = empty_window(env_state.obs)
+            window, valid = push_window(window, valid, env_state.obs, jnp.ones_like(valid[:, 0]))
+            opp = opponent_features(self.opponent, self.opponent_params, window, valid)
+        b = env_state.obs.step.shape[0]
+        carry = zero_carry(self.policy_cfg, b)
+        return self.policy.init(key, carry, f, opp, jnp.ones(b, bool))
+
+    def reset_envs(self, rs: RunnerState, ppo: PPOConfig, key: jax.Array) -> RunnerState:
+        env_state = jax.jit(self._reset_all, static_argnums=(1, 2))(key, ppo.n_envs, ppo)
+        window, valid = (None, jnp.zeros((ppo.n_envs, WINDOW), bool))
+        if self.opponent is not None:
+            window, valid = empty_window(env_state.obs)
+        return rs.replace(
+            env=env_state,
+            carry=zero_carry(self.policy_cfg, ppo.n_envs),
+            window=window,
+            valid=valid,
+            start=jnp.ones(ppo.n_envs, bool),
+            ep_return=jnp.zeros(ppo.n_envs, jnp.float32),
+        )
+
+    def init(self, key: jax.Array, ppo: PPOConfig, params: Any = None) -> RunnerState:
+        k_env, k_par, k_run = jax.random.split(key, 3)
+        probe = jax.jit(self._reset_all, static_argnums=(1, 2))(k_env, 2, ppo)
+        if params is None:
+            params = self.init_params(k_par, probe)
+        opt_state = make_optimizer(ppo).init(params)
+        rs = RunnerState(
+            params=params, opt_state=opt_state, env=probe, carry=zero_carry(self.policy_cfg, 2),
+            window=None, valid=jnp.zeros((2, WINDOW), bool), start=jnp.ones(2, bool),
+            ep_return=jnp.zeros(2), key=k_run,
+        )  # fmt: skip
+        return self.reset_envs(rs, ppo, k_env)
+
+    # ---- one iteration
+    def update(self, rs: RunnerState, ppo: PPOConfig) -> tuple[RunnerState, dict[str, jax.Array]]:
+        if ppo not in self._updates:
+            self._updates[ppo] = jax.jit(
+                functools.partial(self._update, ppo=ppo), donate_argnums=(0,)
+            )
+        return self._updates[ppo](rs, self.bank, self.pool, self.opponent_params)
+
+    def _policy_step(self, params, opp_params, carry, window, valid, start, obs):
+        f = observation_features(obs)
+        opp = None
+        if self.opponent is not None:
+            window, valid = push_window(window, valid, obs, start)
+            opp = opponent_features(self.opponent, opp_params, window, valid)
+        carry, logits, value = self.policy.apply(params, carry, f, opp, start)
+        return f, opp, carry, window, valid, logits, value
+
+    def _update(self, rs: RunnerState, bank, pool, opp_params, *, ppo: PPOConfig):
+        cfg = self._env_cfg(ppo)
+        tx = make_optimizer(ppo)
+        B, T = ppo.n_envs, ppo.n_steps
+        step_env = jax.vmap(lambda s, a, k: pool_step(bank, cfg, pool, s, a, k))
+
+        def env_step(r: RunnerState, key):
+            k_act, k_env = jax.random.split(key)
+            f, opp, carry, window, valid, logits, value = self._policy_step(
+                r.params, opp_params, r.carry, r.window, r.valid, r.start, r.env.obs
+            )
+            action = jax.random.categorical(k_act, logits).astype(jnp.int32)
+            logp = jnp.take_along_axis(jax.nn.log_softmax(logits), action[:, None], 1)[:, 0]
+            cont, nxt = step_env(r.env, action, jax.random.split(k_env, B))
+            done = nxt.terminated | nxt.truncated
+            ret = r.ep_return + nxt.reward
+            info = nxt.info
+            tr = Transition(
+                feats=f, opp=opp, start=r.start, action=action, logp=logp, value=value,
+                reward=nxt.reward, done=done, ep_return=ret, success=nxt.terminated,
+                helper_goals=info["helper_goals"], helper_necessary=info["helper_necessary_goals"],
+                n_necessary=info["n_necessary"],
+            )  # fmt: skip
+            r = r.replace(
+                env=cont, carry=carry, window=window, valid=valid, start=done,
+                ep_return=jnp.where(done, 0.0, ret),
+            )  # fmt: skip
+            return r, tr
+
+        key, k_roll, k_upd = jax.random.split(rs.key, 3)
+        carry0 = rs.carry
+        rs, traj = jax.lax.scan(env_step, rs, jax.random.split(k_roll, T))
+        *_, last_value = self._policy_step(
+            rs.params, opp_params, rs.carry, rs.window, rs.valid, rs.start, rs.env.obs
+        )
+
+        # GAE (rewards scaled for learning).
+        def gae_step(carry, x):
+            gae, next_value = carry
+            reward, value, done = x
+            nd = 1.0 - done.astype(jnp.float32)
+            delta = reward * ppo.reward_scale + ppo.gamma * next_value * nd - value
+            gae = delta + ppo.gamma * ppo.gae_lambda * nd * gae
+            return (gae, value), gae
+
+        _, adv = jax.lax.scan(
+            gae_step,
+            (jnp.zeros(B), last_value),
+            (traj.reward, traj.value, traj.done),
+            reverse=True,
+        )
+        targets = adv + traj.value
+
+        def loss_fn(params, mb, c0, mb_adv, mb_targets):
+            def scan_fn(c, x):
+                f, opp, start = x
+                c, logits, value = self.policy.apply(params, c, f, opp, start)
+                return c, (logits, value)
+
+            _, (logits, value) = jax.lax.scan(scan_fn, c0, (mb.feats, mb.opp, mb.start))
+            logp_all = jax.nn.log_softmax(logits)
+            logp = jnp.take_along_axis(logp_all, mb.action[..., None], -1)[..., 0]
+            entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, -1).mean()
+            ratio = jnp.exp(logp - mb.logp)
+            a = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+            pg = -jnp.minimum(ratio * a, jnp.clip(ratio, 1 - ppo.clip, 1 + ppo.clip) * a).mean()
+            v_clip = mb.value + jnp.clip(value - mb.value, -ppo.clip, ppo.clip)
+            vl = 0.5 * jnp.maximum((value - mb_targets) ** 2, (v_clip - mb_targets) ** 2).mean()
+            total = pg + ppo.vf_coef * vl - ppo.ent_coef * entropy
+            approx_kl = ((ratio - 1) - (logp - mb.logp)).mean()
+            return total, (pg, vl, entropy, approx_kl)
+
+        grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+
+        def epoch(carry, key):
+            params, opt_state = carry
+            perm = jax.random.permutation(key, B).reshape(ppo.minibatches, -1)
+
+            def minibatch(carry, idx):
+                params, opt_state = carry
+                sel = lambda x: jnp.take(x, idx, axis=1)  # noqa: E731  [T, b, ...]
+                mb = jax.tree_util.tree_map(sel, traj)
+                c0 = jax.tree_util.tree_map(lambda c: c[idx], carry0)
+                (_, aux), grads = grad_fn(params, mb, c0, sel(adv), sel(targets))
+                updates, opt_state = tx.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), aux
+
+            return jax.lax.scan(minibatch, (params, opt_state), perm)
+
+        (params, opt_state), aux = jax.lax.scan(
+            epoch, (rs.params, rs.opt_state), jax.random.split(k_upd, ppo.epochs)
+        )
+        rs = rs.replace(params=params, opt_state=opt_state, key=key)
+
+        done = traj.done.astype(jnp.float32)
+        n_done = done.sum()
+        per_ep = lambda x: (x * done).sum() / jnp.maximum(n_done, 1.0)  # noqa: E731
+        h = traj.helper_goals.astype(jnp.float32)
+        hn = traj.helper_necessary.astype(jnp.float32)
+        succ = traj.success.astype(jnp.float32)
+        pg, vl, ent, kl = (x.mean() for x in aux)
+        metrics = {
+            "episodes": n_done,
+            "return": per_ep(traj.ep_return),
+            "success": per_ep(succ),
+            "hn": per_ep(succ * jnp.where(h > 0, hn / jnp.maximum(h, 1.0), 0.0)),
+            "helper_goals": per_ep(h),
+            "unnecessary_goals": per_ep(h - hn),
+            "reward_per_step": traj.reward.mean(),
+            "policy_loss": pg,
+            "value_loss": vl,
+            "entropy": ent,
+            "approx_kl": kl,
+        }
+        return rs, metrics
+
+
+def metrics_to_host(m: dict[str, jax.Array]) -> dict[str, float]:
+    return {k: float(v) for k, v in jax.device_get(m).items()}
+
+
+def kitchen_env(kitchens: Sequence[int]) -> kenv.SmartHelpEnv:
+    return kenv.SmartHelpEnv(kitchens=list(kitchens))

@@ -1,0 +1,424 @@
+"""Training the helping policies: config files, phases (progressive learning), checkpoints, resume,
+learning curves (CSV + PNG) and a rich progress bar (SPEC 10; paper sections 5.1, 5.4).
+
+A config (`models/configs/policy/<name>.json`, every hyperparameter and seed recorded) names the
+policy architecture, the opponent-model input, the base PPO settings and a list of phases; each
+phase overrides PPO settings (λe, learning rate, number of updates). Progressive learning = a
+phase with λe = 0 then a phase with λe = 1 and a smaller learning rate; the optimizer's moments carry
+over between phases (only the learning rate changes). A config may start from another config's
+final parameters (`init_from`, e.g. `ours` continues `basemodel` with its phase 2); that run is
+trained first if its output is missing.
+
+Outputs under `<out>/<name>/`: `state.msgpack` (resumable: parameters, optimizer, phase/update
+counters, RNG), `curve.csv` (one row per update), `curve.png`, `config.json` and the inference
+checkpoint `policy_<name>.msgpack` (float16 parameters + the config), which `agents.learned` loads.
+Resuming restores parameters, optimizer, counters and RNG; the environments restart with fresh
+episodes.
+
+    benchmark train policy --config models/configs/policy/ours.json
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from models.policy import PolicyConfig
+from models.ppo import PPO, OpponentSpec, PPOConfig, build_pool, kitchen_env, metrics_to_host
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs" / "policy"
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+DEFAULT_OUT = Path("results") / "policy"
+CHECKPOINT_FORMAT = "smart-help-policy"
+CHECKPOINT_VERSION = 1
+CSV_FIELDS = (
+    "phase", "update", "total_update", "env_steps", "wall_s", "lambda_e", "lr", "episodes",
+    "return", "success", "hn", "helper_goals", "unnecessary_goals", "reward_per_step",
+    "policy_loss", "value_loss", "entropy", "approx_kl",
+)  # fmt: skip
+_TOP_KEYS = {
+    "name", "description", "agent", "seed", "kitchens", "pool_size", "policy", "opponent", "ppo",
+    "phases", "init_from", "checkpoint_every",
+}  # fmt: skip
+
+
+class ConfigError(ValueError):
+    """A policy training config that cannot be used (one-line message)."""
+
+
+# --------------------------------------------------------------------------- configs
+
+
+def parse_kitchens(spec: Any) -> list[int]:
+    """'0-19' / '0-3,7' / [0, 1] -> sorted ids; test kitchens (20-29) are refused for training."""
+    if isinstance(spec, str):
+        ids: set[int] = set()
+        for part in spec.split(","):
+            a, _, b = part.strip().partition("-")
+            ids.update(range(int(a), int(b or a) + 1))
+    else:
+        ids = {int(k) for k in spec}
+    bad = sorted(ids & set(range(20, 30)))
+    if bad:
+        raise ConfigError(f"kitchens {bad} are test kitchens (20-29): never train on them")
+    if not ids:
+        raise ConfigError("no training kitchens given")
+    return sorted(ids)
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read and check a config file (returns the dict with `kitchens` as a list)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {path} not found (see models/configs/policy/)")
+    try:
+        cfg = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"config file {path} is not valid JSON: {e}") from None
+    unknown = set(cfg) - _TOP_KEYS
+    if unknown:
+        raise ConfigError(f"{path}: unknown keys {sorted(unknown)}; valid: {sorted(_TOP_KEYS)}")
+    for key in ("name", "policy", "ppo", "phases"):
+        if key not in cfg:
+            raise ConfigError(f"{path}: missing key {key!r}")
+    if not cfg["phases"]:
+        raise ConfigError(f"{path}: 'phases' is empty")
+    cfg["kitchens"] = parse_kitchens(cfg.get("kitchens", "0-19"))
+    cfg.setdefault("seed", 0)
+    cfg.setdefault("pool_size", 8192)
+    cfg.setdefault("opponent", None)
+    cfg.setdefault("init_from", None)
+    cfg.setdefault("checkpoint_every", 25)
+    cfg["_path"] = str(path)
+    try:
+        PolicyConfig.from_dict(cfg["policy"])
+        for ph in cfg["phases"]:
+            phase_ppo(cfg, ph)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{path}: {e}") from None
+    return cfg
+
+
+def phase_ppo(cfg: dict, phase: dict) -> PPOConfig:
+    """The PPO settings of one phase: the config's `ppo` overridden by the phase's fields."""
+    over = {k: v for k, v in phase.items() if k != "name"}
+    return PPOConfig.from_dict({**cfg["ppo"], **over})
+
+
+def make_opponent(spec: dict | None) -> tuple[OpponentSpec | None, Any]:
+    """The frozen opponent model described by a config's `opponent` entry.
+
+    `{"checkpoint": null}` loads the committed model; `{"init": {"seed": 0, "config": {...}}}`
+    builds a randomly initialised one (tests and CPU smoke runs only, before a checkpoint exists).
+    """
+    if spec is None:
+        return None, None
+    from models.opponent import OpponentConfig, OpponentModel, init_params, load_opponent
+
+    if "init" in spec:
+        init = spec["init"]
+        model = OpponentModel(OpponentConfig.from_dict(init.get("config", {})))
+        params = init_params(model, int(init.get("seed", 0)))
+    else:
+        model, params = load_opponent(spec.get("checkpoint"))
+
+    def apply(p, window, valid):
+        out = model.apply({"params": p}, window, valid)
+        return out.goal_feature, out.capability_feature
+
+    return (
+        OpponentSpec(
+            apply=apply,
+            use_goal=bool(spec.get("use_goal", True)),
+            use_capability=bool(spec.get("use_capability", True)),
+        ),
+        params,
+    )
+
+
+# --------------------------------------------------------------------------- checkpoints
+
+
+def _state_dict(tree: Any) -> Any:
+    return serialization.to_state_dict(jax.device_get(tree))
+
+
+def save_policy(path: Path, cfg: dict, params: Any, meta: dict | None = None) -> Path:
+    """The inference checkpoint: float16 parameters, the config and metadata (msgpack)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    half = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float16), jax.device_get(params))
+    public = {k: v for k, v in cfg.items() if not k.startswith("_")}
+    blob = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "config": json.dumps(public, sort_keys=True),
+        "meta": json.dumps(meta or {}, sort_keys=True),
+        "params": serialization.to_state_dict(half),
+    }
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_bytes(serialization.msgpack_serialize(blob))
+    tmp.replace(path)
+    return path
+
+
+def read_policy(path: str | Path) -> tuple[dict, Any, dict]:
+    """(config, float32 params as nested dicts of arrays, metadata) of an inference checkpoint."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"policy checkpoint {path} not found; train it with `benchmark train "
+                          "policy --config models/configs/policy/<name>.json`")  # fmt: skip
+    try:
+        blob = serialization.msgpack_restore(path.read_bytes())
+        if blob.get("format") != CHECKPOINT_FORMAT or blob.get("version") != CHECKPOINT_VERSION:
+            raise ValueError("not a policy checkpoint of this version")
+        params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), blob["params"])
+        return json.loads(blob["config"]), params, json.loads(blob.get("meta", "{}"))
+    except ValueError as e:
+        raise ConfigError(f"policy checkpoint {path} is unreadable ({e})") from None
+    except Exception as e:
+        raise ConfigError(f"policy checkpoint {path} is corrupt ({type(e).__name__})") from None
+
+
+def _save_state(path: Path, rs, progress: dict) -> None:
+    blob = {
+        "params": _state_dict(rs.params),
+        "opt_state": _state_dict(rs.opt_state),
+        "key": np.asarray(jax.random.key_data(rs.key)),
+        "progress": json.dumps(progress),
+    }
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(serialization.msgpack_serialize(blob))
+    tmp.replace(path)
+
+
+def _load_state(path: Path, rs):
+    blob = serialization.msgpack_restore(path.read_bytes())
+    params = serialization.from_state_dict(rs.params, blob["params"])
+    opt_state = serialization.from_state_dict(rs.opt_state, blob["opt_state"])
+    key = jax.random.wrap_key_data(jnp.asarray(blob["key"]))
+    return rs.replace(params=params, opt_state=opt_state, key=key), json.loads(blob["progress"])
+
+
+# --------------------------------------------------------------------------- curves
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def plot_curve(csv_path: Path, png_path: Path, title: str = "") -> Path | None:
+    """Learning curves (return, success, HN, unnecessary goals, entropy) from a curve CSV; returns
+    None when matplotlib is not installed."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    rows = _read_csv(csv_path)
+    if not rows:
+        return None
+    x = np.asarray([float(r["env_steps"]) for r in rows])
+    panels = (("return", "episode return"), ("success", "success rate"), ("hn", "HN (train)"),
+              ("unnecessary_goals", "unnecessary goals / ep"), ("entropy", "policy entropy"))  # fmt: skip
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2))
+    phase = np.asarray([r["phase"] for r in rows])
+    for ax, (key, label) in zip(axes, panels, strict=True):
+        y = np.asarray([float(r[key]) for r in rows])
+        k = max(1, len(y) // 50)
+        smooth = np.convolve(y, np.ones(k) / k, mode="same") if len(y) > k else y
+        ax.plot(x, y, alpha=0.3, color="C0")
+        ax.plot(x, smooth, color="C0")
+        for i in range(1, len(phase)):
+            if phase[i] != phase[i - 1]:
+                ax.axvline(x[i], color="k", ls="--", lw=0.8)
+        ax.set_title(label)
+        ax.set_xlabel("env steps")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=90)
+    plt.close(fig)
+    return png_path
+
+
+# --------------------------------------------------------------------------- training
+
+
+def _resolve_init(cfg: dict, out_root: Path, train_kw: dict) -> Path:
+    """The inference checkpoint of the config `init_from` names (trained first if missing)."""
+    name = cfg["init_from"]
+    base = Path(cfg["_path"]).parent / f"{name}.json"
+    ckpt = out_root / name / f"policy_{name}.msgpack"
+    if not ckpt.is_file():
+        train(base, out_root=out_root, **train_kw)
+    return ckpt
+
+
+def train(
+    config_path: str | Path,
+    out_root: str | Path = DEFAULT_OUT,
+    *,
+    resume: bool = True,
+    n_envs: int | None = None,
+    updates_scale: float = 1.0,
+    checkpoint: str | Path | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> Path:
+    """Train the config's phases; returns the inference checkpoint path (`<out>/<name>/`).
+
+    `n_envs` and `updates_scale` shrink a run (CPU smoke runs); they are recorded in the outputs.
+    `checkpoint` also copies the final inference checkpoint there (e.g. models/checkpoints/)."""
+    cfg = load_config(config_path)
+    out_root = Path(out_root)
+    name = cfg["name"]
+    out = out_root / name
+    out.mkdir(parents=True, exist_ok=True)
+    overrides = {"n_envs": n_envs, "updates_scale": updates_scale}
+    phases = []
+    for ph in cfg["phases"]:
+        p = phase_ppo(cfg, ph)
+        p = dataclasses.replace(
+            p, n_envs=n_envs or p.n_envs, updates=max(1, round(p.updates * updates_scale))
+        )
+        if p.n_envs % p.minibatches:
+            p = dataclasses.replace(p, minibatches=1)
+        phases.append((ph.get("name", f"phase{len(phases) + 1}"), p))
+    (out / "config.json").write_text(
+        json.dumps(
+            {
+                **{k: v for k, v in cfg.items() if not k.startswith("_")},
+                "overrides": overrides,
+                "effective_phases": [{"name": n, **dataclasses.asdict(p)} for n, p in phases],
+            },
+            indent=2,
+        )
+    )
+
+    init_params = None
+    init_note = None
+    if cfg["init_from"]:
+        kw = {"resume": resume, "n_envs": n_envs, "updates_scale": updates_scale,
+              "progress": progress, "log": log}  # fmt: skip
+        ckpt = _resolve_init(cfg, out_root, kw)
+        _, init_params, _ = read_policy(ckpt)
+        init_note = str(ckpt)
+        log(f"{name}: starting from {ckpt}")
+
+    t_setup = time.perf_counter()
+    env = kitchen_env(cfg["kitchens"])
+    pool = build_pool(env, int(cfg["pool_size"]), int(cfg["seed"]))
+    opp_spec, opp_params = make_opponent(cfg["opponent"])
+    policy_cfg = PolicyConfig.from_dict(cfg["policy"])
+    algo = PPO(env.bank, pool, policy_cfg, opp_spec, opp_params)
+    key = jax.random.key(int(cfg["seed"]))
+    rs = algo.init(key, phases[0][1], params=init_params)
+    if init_params is not None:  # checkpoint params are plain dicts: match the module's structure
+        rs = rs.replace(params=serialization.from_state_dict(rs.params, init_params))
+
+    state_path, csv_path = out / "state.msgpack", out / "curve.csv"
+    prog = {"phase": 0, "update": 0, "total_update": 0, "env_steps": 0, "wall_s": 0.0}
+    rows: list[dict[str, Any]] = []
+    if resume and state_path.is_file():
+        rs, prog = _load_state(state_path, rs)
+        rows = [r for r in _read_csv(csv_path) if int(r["total_update"]) <= prog["total_update"]]
+        log(f"{name}: resuming at phase {prog['phase'] + 1}, update {prog['update']}")
+        if prog["phase"] < len(phases):
+            rs = algo.reset_envs(rs, phases[prog["phase"]][1], jax.random.fold_in(rs.key, 7))
+    elif not resume:
+        state_path.unlink(missing_ok=True)
+    log(f"{name}: setup {time.perf_counter() - t_setup:.1f} s (pool {cfg['pool_size']} episodes)")
+
+    from models.ppo import set_lr
+
+    t0 = time.perf_counter() - prog["wall_s"]
+    total = sum(p.updates for _, p in phases)
+    bar = _progress(progress)
+    with bar:
+        task = bar.add_task(name, total=total, completed=prog["total_update"], info="")
+        for pi in range(prog["phase"], len(phases)):
+            pname, ppo = phases[pi]
+            if prog["update"] == 0:
+                rs = rs.replace(opt_state=set_lr(rs.opt_state, ppo.lr))
+                if pi > 0 and phases[pi - 1][1].n_envs != ppo.n_envs:
+                    rs = algo.reset_envs(rs, ppo, jax.random.fold_in(rs.key, pi))
+            for u in range(prog["update"], ppo.updates):
+                rs, m = algo.update(rs, ppo)
+                m = metrics_to_host(m)
+                prog["update"], prog["total_update"] = u + 1, prog["total_update"] + 1
+                prog["env_steps"] += ppo.n_envs * ppo.n_steps
+                prog["wall_s"] = time.perf_counter() - t0
+                rows.append({**m, "phase": pname, "update": u + 1, "lambda_e": ppo.lambda_e,
+                             "lr": ppo.lr, **{k: prog[k] for k in
+                                              ("total_update", "env_steps", "wall_s")}})  # fmt: skip
+                bar.update(task, advance=1, info=(f"{pname} R {m['return']:6.1f} SR "
+                           f"{m['success']:.2f} HN {m['hn']:.2f} unn {m['unnecessary_goals']:.2f}"))  # fmt: skip
+                if (u + 1) % int(cfg["checkpoint_every"]) == 0 or u + 1 == ppo.updates:
+                    if u + 1 == ppo.updates:
+                        prog["phase"], prog["update"] = pi + 1, 0
+                    _save_state(state_path, rs, prog)
+                    _write_csv(csv_path, rows)
+            prog["phase"], prog["update"] = pi + 1, 0
+    _write_csv(csv_path, rows)
+    plot_curve(csv_path, out / "curve.png", title=name)
+    meta = {
+        "env_steps": prog["env_steps"],
+        "updates": prog["total_update"],
+        "train_wall_s": round(prog["wall_s"], 1),
+        "init_from": init_note,
+        "overrides": overrides,
+        "device": str(jax.devices()[0].device_kind),
+        "final": rows[-1] if rows else None,
+    }
+    ckpt = save_policy(out / f"policy_{name}.msgpack", cfg, rs.params, meta)
+    if checkpoint is not None:
+        dst = Path(checkpoint)
+        if dst.is_dir() or str(checkpoint).endswith(os.sep):
+            dst = dst / ckpt.name
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        dst.write_bytes(ckpt.read_bytes())
+    log(f"{name}: {prog['total_update']} updates, {prog['env_steps']:,} env steps in "
+        f"{prog['wall_s']:.0f} s -> {ckpt}")  # fmt: skip
+    return ckpt
+
+
+def _progress(enabled: bool):
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TimeElapsedColumn(), TimeRemainingColumn(), TextColumn("{task.fields[info]}"),
+        console=Console(stderr=True), disable=not enabled,
+    )  # fmt: skip
