@@ -9,6 +9,7 @@ Importing this package registers the built-in agents: the baselines (`random`, `
 
 import importlib
 import importlib.util
+import warnings
 
 from agents.base import Helper, OracleHelper
 from agents.registry import AgentSpecError, list_agents, make_agent, register
@@ -22,7 +23,12 @@ BUILTIN_MODULES = (
 )
 
 for _name in BUILTIN_MODULES:
-    if importlib.util.find_spec(_name) is not None:
-        importlib.import_module(_name)
+    # A module that fails to import (e.g. a missing optional dependency) must not take the other
+    # agents down with it: warn and go on. tests/test_agents.py imports each one strictly.
+    try:
+        if importlib.util.find_spec(_name) is not None:
+            importlib.import_module(_name)
+    except Exception as _e:  # noqa: BLE001
+        warnings.warn(f"agents: {_name} not loaded: {type(_e).__name__}: {_e}", stacklevel=1)
 
 __all__ = ["AgentSpecError", "Helper", "OracleHelper", "list_agents", "make_agent", "register"]

@@ -478,12 +478,12 @@ def _load_plugins() -> None:
     import importlib.util
 
     for name in PLUGIN_MODULES:
+        # A broken optional command module must not break the others; tests import each strictly.
         try:
-            found = importlib.util.find_spec(name) is not None
-        except ModuleNotFoundError:
-            found = False
-        if found:
-            importlib.import_module(name)
+            if importlib.util.find_spec(name) is not None:
+                importlib.import_module(name)
+        except Exception as e:  # noqa: BLE001
+            err.print(f"[yellow]warning:[/] {name} not loaded: {type(e).__name__}: {e}")
 
 
 _load_plugins()

@@ -312,3 +312,28 @@ def test_random_and_wait_score_far_lower(test_episodes, oracle_records):
     assert np.mean([r["steps"] for r in oracle_records]) < np.mean(
         [r["steps"] for r in random_records]
     )
+
+
+@pytest.mark.parametrize("module", __import__("agents").BUILTIN_MODULES)
+def test_builtin_agent_modules_import_cleanly(module):
+    """`agents` only warns about a built-in module that fails to import; here it must import."""
+    import importlib
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        pytest.skip(f"{module} is not part of this checkout")
+    importlib.import_module(module)
+
+
+@pytest.mark.parametrize("module", __import__("benchmark.cli").cli.PLUGIN_MODULES)
+def test_cli_plugin_modules_import_cleanly(module):
+    import importlib
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:
+        found = False
+    if not found:
+        pytest.skip(f"{module} is not part of this checkout")
+    importlib.import_module(module)
