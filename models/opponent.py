@@ -408,7 +408,7 @@ def observation_from_batch(batch: dict[str, np.ndarray]) -> tuple[Observation, n
         is_picked_up=b("is_picked_up"), is_open=b("is_open"), is_cooked=b("is_cooked"),
         is_on=b("is_on"), height=pos[..., 2], position=pos, distance=f32("distance"),
         helper=agent(1), main=agent(0),
-        action_mask=np.zeros(pos.shape[:2] + (0,), bool),  # unused by the model
+        action_mask=np.zeros(pos.shape[:-2] + (0,), bool),  # unused by the model
         step=i32("step"),
     )  # fmt: skip
     return obs, np.asarray(batch["frame_valid"], bool)
