@@ -1,0 +1,484 @@
+"""The `leaderboard` command line (typer + rich): submit agents, show and export the board, verify.
+
+    leaderboard submit AGENT_SPEC --name NAME [--author A] [--notes N] [--seeds 3] [--backend kernel]
+                       [--public | --secret-seed S (or $SMART_HELP_SECRET_SEED)] [--resume]
+    leaderboard submit-baselines [--agents random,wait] [--seeds 3] [--public]
+    leaderboard show [--sort HN] [--task MakeCoffee]
+    leaderboard export --html DIR
+    leaderboard verify ID [--sample 5]
+    leaderboard build-manifest [--seeds 3]      # build and cache the secret manifest
+
+User mistakes print one red line and exit with status 2; Ctrl-C (or a kill) keeps every finished
+episode, and `--resume` continues.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+app = typer.Typer(
+    help="The smart-help-bench leaderboard: evaluate submitted helpers in a sandbox and rank them.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console()
+err = Console(stderr=True)
+
+
+def fail(message: str) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False, markup=False)
+    raise typer.Exit(2)
+
+
+def _guard(fn, *args, **kwargs):
+    """Run fn; user-facing errors become one line and exit status 2."""
+    from agents.registry import AgentSpecError
+    from benchmark.manifest import ManifestError
+    from benchmark.runner import RunError
+    from leaderboard.harness import HarnessError
+    from leaderboard.sandbox import SubmissionError
+    from leaderboard.store import StoreError
+
+    try:
+        return fn(*args, **kwargs)
+    except (
+        HarnessError,
+        SubmissionError,
+        StoreError,
+        ManifestError,
+        AgentSpecError,
+        RunError,
+    ) as e:
+        fail(" ".join(str(e).split()))
+
+
+def _parse_ids(text: str | None, flag: str) -> list[int] | None:
+    import re
+
+    from leaderboard.harness import HarnessError
+
+    if text is None:
+        return None
+    ids: list[int] = []
+    for part in text.split(","):
+        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
+        if not m or int(m[2] or m[1]) < int(m[1]):
+            raise HarnessError(f"{flag} {text!r}: use ids like 20,21,25-27")
+        ids.extend(range(int(m[1]), int(m[2] or m[1]) + 1))
+    return sorted(set(ids))
+
+
+def _setup() -> None:
+    from benchmark.jaxcache import enable_compilation_cache
+
+    enable_compilation_cache()
+
+
+def _progress() -> Progress:
+    return Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(), console=err,
+    )  # fmt: skip
+
+
+def _plan(public, secret, seeds, kitchens, episodes, quiet=False):
+    from leaderboard.harness import make_plan
+
+    with _progress() as p:
+        task = p.add_task("secret manifest (d_i search)", total=None, info="", visible=False)
+
+        def progress(i, n):
+            p.update(task, completed=i, total=n, visible=not quiet)
+
+        t0 = time.perf_counter()
+        plan = _guard(make_plan, public, secret, seeds, _guard(_parse_ids, kitchens, "--kitchens"),
+                      _guard(_parse_ids, episodes, "--episodes"), progress)  # fmt: skip
+        built = p.tasks[0].total is not None
+    if built and not quiet:
+        err.print(f"built the secret manifest in {time.perf_counter() - t0:.1f} s (cached)")
+    return plan
+
+
+def _limits(decision_timeout, episode_timeout, startup_timeout, memory_mb, output_kb):
+    from leaderboard.sandbox import Limits
+
+    for flag, v in (("--decision-timeout", decision_timeout), ("--episode-timeout", episode_timeout),
+                    ("--startup-timeout", startup_timeout), ("--memory-mb", memory_mb),
+                    ("--output-kb", output_kb)):  # fmt: skip
+        if v <= 0:
+            fail(f"{flag} must be > 0, got {v}")
+    return Limits(decision_timeout, episode_timeout, startup_timeout, memory_mb, output_kb)
+
+
+def _run(store, sub, plan, name, author, notes, backend, limits, resume, reference, user,
+         pass_env, agent, quiet):  # fmt: skip
+    from benchmark.runner import DEFAULT_BACKEND
+    from leaderboard.harness import evaluate
+
+    backend = backend or DEFAULT_BACKEND
+    stats = {"done": 0, "ok": 0, "failed": 0}
+    with _progress() as p:
+        task = p.add_task(name, total=len(plan.entries), info="", visible=not quiet)
+
+        def on_start(sub_id, n_done):
+            stats["id"] = sub_id
+            p.update(task, completed=n_done, description=f"{name} (#{sub_id}, {backend})")
+
+        def on_record(r):
+            stats["done"] += 1
+            stats["ok"] += bool(r["success"])
+            stats["failed"] += bool(r.get("failure"))
+            info = f"SR {stats['ok'] / stats['done']:.2f}" + (
+                f" · {stats['failed']} failed" if stats["failed"] else ""
+            )
+            p.update(task, advance=1, info=info)
+
+        try:
+            return _guard(evaluate, store, sub, plan, name=name, author=author, notes=notes,
+                          backend=backend, limits=limits, resume=resume, reference=reference,
+                          user=user, pass_env=pass_env, agent=agent, on_start=on_start,
+                          on_record=on_record)  # fmt: skip
+        except KeyboardInterrupt:
+            p.stop()
+            fail(
+                f"interrupted: the finished episodes of submission #{stats.get('id', '?')} are "
+                f"stored; continue with the same command plus --resume"
+            )
+
+
+def _print_summary(store, sub_id: int) -> None:
+    row = next(r for r in store.submissions(None) if r["id"] == sub_id)
+    s = row["summary"]
+    table = Table(title=f"#{sub_id} {row['name']}{' [oracle]' if row['oracle'] else ''} · "
+                        f"{row['n_episodes']} episodes · {row['manifest_kind']} manifest "
+                        f"{row['manifest_name']} · {row['backend']}")  # fmt: skip
+    table.add_column("metric")
+    table.add_column("mean", justify="right")
+    table.add_column("± 95% CI", justify="right")
+    from leaderboard.export import _fmt
+    from leaderboard.store import METRICS
+
+    for m in METRICS:
+        table.add_row(m, _fmt(m, s[m]["mean"]), _fmt(m, s[m]["ci95"]))
+    console.print(table)
+    if s.get("n_failed"):
+        reasons = ", ".join(f"{k} {v}" for k, v in s.get("failures", {}).items())
+        err.print(
+            f"[yellow]{s['n_failed']} episodes failed ({reasons}); they count as unsuccessful[/]"
+        )
+
+
+DbOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--db",
+        help="the SQLite store (default leaderboard/leaderboard.db or $SMART_HELP_LEADERBOARD_DB)",
+    ),
+]
+SeedsOpt = Annotated[int, typer.Option(help="seeds per task-capability pair and kitchen")]
+BackendOpt = Annotated[
+    str | None, typer.Option(help="simulation backend (default: benchmark.runner.DEFAULT_BACKEND)")
+]
+SecretOpt = Annotated[
+    str | None,
+    typer.Option("--secret-seed", envvar="SMART_HELP_SECRET_SEED", show_envvar=True,
+                 help="the official leaderboard's secret (prefer the environment variable: a "
+                      "command line is visible to other processes)"),
+]  # fmt: skip
+PublicOpt = Annotated[
+    bool, typer.Option("--public", help="use the public test_v1 manifest (local development)")
+]
+KitchensOpt = Annotated[
+    str | None, typer.Option(help="a subset of the test kitchens, e.g. 20,21 (development)")
+]
+EpisodesOpt = Annotated[
+    str | None, typer.Option(help="a subset of manifest indices, e.g. 0-5 (development)")
+]
+QuietOpt = Annotated[bool, typer.Option(help="no progress bars")]
+
+
+@app.command()
+def submit(
+    agent_spec: Annotated[
+        str,
+        typer.Argument(
+            help="path/to/file.py:Class, package.module:Class or a directory with submission.toml"
+        ),
+    ],
+    name: Annotated[
+        str | None, typer.Option(help="display name (default: submission.toml's name)")
+    ] = None,
+    author: Annotated[str | None, typer.Option(help="who submitted it")] = None,
+    notes: Annotated[str | None, typer.Option(help="free text shown with the submission")] = None,
+    seeds: SeedsOpt = 3,
+    backend: BackendOpt = None,
+    secret_seed: SecretOpt = None,
+    public: PublicOpt = False,
+    resume: Annotated[
+        bool, typer.Option(help="finish the unfinished submission of this name")
+    ] = False,
+    kitchens: KitchensOpt = None,
+    episodes: EpisodesOpt = None,
+    agent_arg: Annotated[
+        list[str] | None,
+        typer.Option("--agent-arg", help="KEY=VALUE for the agent's constructor (repeatable)"),
+    ] = None,
+    decision_timeout: Annotated[float, typer.Option(help="seconds per reset()/act() call")] = 5.0,
+    episode_timeout: Annotated[
+        float, typer.Option(help="seconds of agent time per episode")
+    ] = 120.0,
+    startup_timeout: Annotated[
+        float, typer.Option(help="seconds to start the worker and build the agent")
+    ] = 60.0,
+    memory_mb: Annotated[int, typer.Option(help="address-space limit of the worker (MiB)")] = 4096,
+    output_kb: Annotated[int, typer.Option(help="what the agent may print (KiB)")] = 1024,
+    worker_user: Annotated[
+        str | None, typer.Option(help="run the worker as this user (official runs: see README)")
+    ] = None,
+    pass_env: Annotated[
+        list[str] | None,
+        typer.Option(help="an environment variable the worker may see (repeatable)"),
+    ] = None,
+    db: DbOpt = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Evaluate a submission in its sandboxed worker and store the result."""
+    from benchmark.cli import UserError, parse_agent_args
+    from leaderboard.harness import probe
+    from leaderboard.sandbox import resolve_submission
+    from leaderboard.store import Store
+
+    _setup()
+    try:
+        args = parse_agent_args(agent_arg)
+    except UserError as e:
+        fail(str(e))
+    limits = _limits(decision_timeout, episode_timeout, startup_timeout, memory_mb, output_kb)
+    sub = _guard(resolve_submission, agent_spec, args)
+    if sub.oracle:
+        fail("oracle agents cannot be submitted; built-in oracle references come from "
+             "`leaderboard submit-baselines`")  # fmt: skip
+    name = name or sub.name
+    if not name:
+        fail('give the submission a --name (or name = "..." in submission.toml)')
+    store = _guard(Store, db)
+    if not public and not secret_seed:
+        fail("no secret seed: set $SMART_HELP_SECRET_SEED (or --secret-seed) for the official "
+             "leaderboard, or pass --public for the public development manifest")  # fmt: skip
+    user_passes = tuple(pass_env or ())
+    agent = _guard(probe, sub, limits, worker_user, user_passes)  # a malformed one fails here
+    try:
+        plan = _plan(public, secret_seed, seeds, kitchens, episodes, quiet)
+        sub_id = _run(store, sub, plan, name, author or sub.author, notes, backend, limits, resume,
+                      False, worker_user, user_passes, agent, quiet)  # fmt: skip
+    finally:
+        if agent is not None:
+            agent.close()
+    _print_summary(store, sub_id)
+    console.print(f"stored as submission #{sub_id} in {store.path}")
+
+
+@app.command("submit-baselines")
+def submit_baselines(
+    agents_: Annotated[
+        str | None,
+        typer.Option("--agents", help="comma-separated registered agents (default: all)"),
+    ] = None,
+    seeds: SeedsOpt = 3,
+    backend: BackendOpt = None,
+    secret_seed: SecretOpt = None,
+    public: PublicOpt = False,
+    kitchens: KitchensOpt = None,
+    episodes: EpisodesOpt = None,
+    force: Annotated[bool, typer.Option(help="re-run agents that already have a row")] = False,
+    decision_timeout: Annotated[float, typer.Option(help="seconds per reset()/act() call")] = 60.0,
+    episode_timeout: Annotated[
+        float, typer.Option(help="seconds of agent time per episode")
+    ] = 900.0,
+    memory_mb: Annotated[int, typer.Option(help="address-space limit of the worker (MiB)")] = 16384,
+    pass_env: Annotated[
+        list[str] | None,
+        typer.Option(help="an environment variable the workers may see (e.g. OPENAI_API_KEY)"),
+    ] = None,
+    db: DbOpt = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Add every built-in agent (or --agents) as a reference row; oracles are shown, not ranked."""
+    from benchmark.runner import DEFAULT_BACKEND
+    from leaderboard.harness import builtin_agents, existing_reference, probe
+    from leaderboard.sandbox import resolve_submission
+    from leaderboard.store import Store
+
+    _setup()
+    names = [a.strip() for a in agents_.split(",") if a.strip()] if agents_ else None
+    chosen = _guard(builtin_agents, names)
+    if not public and not secret_seed:
+        fail("no secret seed: set $SMART_HELP_SECRET_SEED (or --secret-seed), or pass --public")
+    store = _guard(Store, db)
+    limits = _limits(decision_timeout, episode_timeout, 300.0, memory_mb, 4096)
+    plan = _plan(public, secret_seed, seeds, kitchens, episodes, quiet)
+    backend = backend or DEFAULT_BACKEND
+    for agent_name, _oracle in chosen:
+        sub = _guard(resolve_submission, agent_name)
+        old = existing_reference(store, sub, plan, backend)
+        if old is not None and not force:
+            err.print(f"{agent_name}: already on the board as #{old} (--force re-runs it)")
+            continue
+        resume = store.latest_running(agent_name) is not None
+        agent = _guard(probe, sub, limits, None, tuple(pass_env or ()))
+        try:
+            sub_id = _run(store, sub, plan, agent_name, "smart-help-bench (built-in)", None,
+                          backend, limits, resume, True, None, tuple(pass_env or ()), agent, quiet)  # fmt: skip
+        finally:
+            if agent is not None:
+                agent.close()
+        _print_summary(store, sub_id)
+
+
+@app.command()
+def show(
+    sort: Annotated[
+        str, typer.Option(help="rank by this metric: SR, GSR, HN, HR, Reward, EL, SPL")
+    ] = "HN",
+    task: Annotated[
+        str | None, typer.Option(help="metrics of one task only, e.g. MakeCoffee")
+    ] = None,
+    all_: Annotated[bool, typer.Option("--all", help="also list unfinished submissions")] = False,
+    db: DbOpt = None,
+) -> None:
+    """Print the ranked table of each evaluation set (oracle rows are shown, not ranked)."""
+    from leaderboard.export import _fmt, groups
+    from leaderboard.store import METRICS, Store
+
+    store = _guard(Store, db)
+    rows = store.submissions(None)
+    gs = _guard(groups, rows, sort, task)
+    if task is not None and not gs:
+        tasks = sorted(
+            {t for r in rows if r.get("summary") for t in r["summary"].get("by_task", {})}
+        )
+        fail(f"--task {task!r}: no submission has it; tasks: {', '.join(tasks) or '(none)'}")
+    if not gs:
+        console.print(f"no complete submissions in {store.path}")
+    for g in gs:
+        table = Table(title=g.title + (f" · task {task}" if task else ""), title_justify="left")
+        for col in ("#", "name", "author", *METRICS, "failed", "code", "date", "id"):
+            table.add_column(
+                col, justify="left" if col in ("name", "author", "code", "date") else "right"
+            )
+        for r in g.rows:
+            s = r["summary"]
+            cells = []
+            for m in METRICS:
+                if task:
+                    cells.append(_fmt(m, s["by_task"][task].get(m)))
+                else:
+                    ci = s[m]["ci95"]
+                    cells.append(
+                        _fmt(m, s[m]["mean"]) + (f" ±{_fmt(m, ci)}" if ci is not None else "")
+                    )
+            label = (
+                r["name"]
+                + (" (oracle)" if r["oracle"] else "")
+                + (" (ref)" if r["reference"] and not r["oracle"] else "")
+            )
+            style = "italic magenta" if r["oracle"] else None
+            table.add_row("—" if r["rank"] is None else str(r["rank"]), label, r["author"] or "",
+                          *cells, str(r.get("n_failed") or 0), r["code_hash"][:10],
+                          (r["finished_at"] or "")[:10], str(r["id"]), style=style)  # fmt: skip
+        console.print(table)
+    if all_:
+        running = [r for r in rows if r["status"] != "complete"]
+        for r in running:
+            n = len(store.done_indices(r["id"]))
+            console.print(f"unfinished #{r['id']} {r['name']}: {n}/{r['n_episodes']} episodes "
+                          "(finish it with `leaderboard submit ... --resume`)")  # fmt: skip
+    else:
+        n = sum(r["status"] != "complete" for r in rows)
+        if n:
+            err.print(f"{n} unfinished submission(s) not shown (--all lists them)")
+
+
+@app.command()
+def export(
+    html: Annotated[Path, typer.Option("--html", help="directory for index.html")],
+    sort: Annotated[str, typer.Option(help="ranking metric")] = "HN",
+    db: DbOpt = None,
+) -> None:
+    """Write a static, self-contained leaderboard page (sortable tables, per task, SR vs HN plot)."""
+    from leaderboard.export import groups, write_html
+    from leaderboard.store import Store, now
+
+    store = _guard(Store, db)
+    gs = _guard(groups, store.submissions("complete"), sort)
+    path = write_html(gs, html, now(), sort)
+    console.print(
+        f"wrote {path} ({sum(len(g.rows) for g in gs)} rows in {len(gs)} evaluation sets)"
+    )
+
+
+@app.command()
+def verify(
+    submission_id: Annotated[
+        int, typer.Argument(metavar="ID", help="the submission's id (see show)")
+    ],
+    sample: Annotated[int, typer.Option(help="how many of its episodes to re-run")] = 5,
+    secret_seed: SecretOpt = None,
+    worker_user: Annotated[str | None, typer.Option(help="run the worker as this user")] = None,
+    db: DbOpt = None,
+) -> None:
+    """Re-run a sample of a submission's episodes from its stored code; check they reproduce."""
+    from leaderboard.harness import verify as run_verify
+    from leaderboard.store import Store
+
+    _setup()
+    if sample < 1:
+        fail(f"--sample must be >= 1, got {sample}")
+    store = _guard(Store, db)
+
+    def on_check(c):
+        mark = "[green]reproduced[/]" if c.ok else f"[red]differs in {', '.join(c.differences)}[/]"
+        console.print(f"episode {c.index}: {mark}")
+
+    checks = _guard(
+        run_verify, store, submission_id, sample, secret_seed, worker_user, None, on_check
+    )
+    bad = [c for c in checks if not c.ok]
+    console.print(f"{len(checks) - len(bad)}/{len(checks)} episodes of #{submission_id} reproduced")
+    if bad:
+        raise typer.Exit(1)
+
+
+@app.command("build-manifest")
+def build_manifest(
+    seeds: SeedsOpt = 3,
+    kitchens: KitchensOpt = None,
+    secret_seed: SecretOpt = None,
+) -> None:
+    """Build (or find cached) the secret manifest; prints its name, hash and the time it took."""
+    _setup()
+    if not secret_seed:
+        fail("no secret seed: set $SMART_HELP_SECRET_SEED (or --secret-seed)")
+    t0 = time.perf_counter()
+    plan = _plan(False, secret_seed, seeds, kitchens, None)
+    console.print(f"{plan.manifest_name}: {len(plan.entries)} episodes, sha256 "
+                  f"{plan.manifest_hash[:16]}…, {time.perf_counter() - t0:.1f} s")  # fmt: skip
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,418 @@
+"""The leaderboard harness: which episodes (secret or public manifest), evaluation, resume, verify.
+
+* Episodes. The official leaderboard evaluates on a **secret manifest**: the protocol episodes
+  (`benchmark.manifest.build_manifest`: the 14 test pairs on the test kitchens, redraws, d_i) of
+  seeds derived from a secret (`--secret-seed` or `$SMART_HELP_SECRET_SEED`, never in the
+  repository). The derived seeds are >= 5, so they never coincide with the public seeds 0-4 of
+  `test_v1`. It is built once (minutes: the d_i search) and cached outside the repository with
+  owner-only permissions. The public manifest `test_v1` stays for local development; every result
+  records which one it used (kind, name, sha256).
+* Evaluation reuses `benchmark.runner.EpisodeRunner` with a `SandboxedAgent` as the agent, so the
+  per-episode records and the summary are exactly those of `benchmark run` (plus `failure`, the
+  reason an episode failed). Each finished episode is committed to the store; the summary and the
+  'complete' mark are written together at the end.
+* Oracle reference rows (built-in agents with `oracle = True`) run in-process (they get HiddenInfo
+  and the world state, as under `benchmark run`); they are stored with `oracle` set: shown, never
+  ranked.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import random
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from leaderboard.sandbox import Limits, SandboxedAgent, Submission, SubmissionError
+from leaderboard.store import Store
+
+SECRET_ENV = "SMART_HELP_SECRET_SEED"
+SECRET_TAG = "smart-help-bench/secret-manifest/v1"
+PUBLIC_SEEDS = 5  # test_v1 uses seeds 0-4; derived secret seeds are never among them
+# Fields that must match for an episode to count as reproduced (`verify`).
+REPRO_KEYS = (
+    "success", "n_goals", "goals_achieved", "helper_goals", "helper_necessary_goals",
+    "n_necessary", "length", "reward", "helper_actions", "main_actions", "failure",
+)  # fmt: skip
+
+
+class HarnessError(ValueError):
+    """A user-facing problem with an evaluation (one line)."""
+
+
+# ----------------------------------------------------------------------------- episodes
+
+
+def secret_seeds(secret: str, n: int) -> list[int]:
+    """n distinct episode seeds derived from the secret (31-bit, never a public seed 0-4)."""
+    out: list[int] = []
+    j = 0
+    while len(out) < n:
+        digest = hashlib.sha256(f"{SECRET_TAG}|{secret}|{j}".encode()).digest()
+        seed = int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+        if seed >= PUBLIC_SEEDS and seed not in out:
+            out.append(seed)
+        j += 1
+    return out
+
+
+def secret_cache_dir() -> Path:
+    root = os.environ.get("SMART_HELP_CACHE") or "~/.cache/smart-help-bench"
+    return Path(root).expanduser().resolve() / "secret"
+
+
+def _repo_root() -> Path:
+    import benchmark
+
+    return Path(benchmark.__file__).resolve().parent.parent
+
+
+def secret_manifest(
+    secret: str,
+    kitchens: list[int],
+    seeds: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """The secret manifest of these kitchens and number of seeds (built once, then cached)."""
+    from benchmark import manifest as mf
+    from benchmark.kitchens import TEST_KITCHENS
+
+    if not secret:
+        raise HarnessError(f"the secret seed is empty (set ${SECRET_ENV} or --secret-seed)")
+    ks = sorted(set(kitchens))
+    directory = secret_cache_dir()
+    if directory.is_relative_to(_repo_root()):
+        raise HarnessError(
+            f"the secret manifest cache {directory} is inside the repository; point "
+            "$SMART_HELP_CACHE somewhere else"
+        )
+    key = hashlib.sha256(f"{SECRET_TAG}|{secret}|{ks}|{seeds}|{mf.code_fingerprint()}".encode())
+    path = directory / f"secret-{key.hexdigest()[:24]}.json"
+    if not path.is_file():
+        directory.mkdir(parents=True, exist_ok=True, mode=0o700)
+        os.chmod(directory, 0o700)
+        label = "" if ks == list(TEST_KITCHENS) else "[" + ",".join(map(str, ks)) + "]"
+        data = mf.build_manifest(f"secret_v1{label}", ks, secret_seeds(secret, seeds), progress)
+        old = os.umask(0o077)
+        try:
+            mf.write_manifest(data, path)
+        finally:
+            os.umask(old)
+    return mf.load_manifest(path)
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """The episodes an evaluation runs and where they come from."""
+
+    kind: str  # 'secret' | 'public'
+    manifest_name: str
+    manifest_hash: str
+    seeds: int
+    kitchens: list[int]
+    episodes: list[int] | None  # a subset of manifest indices (development), None = all
+    entries: list[dict[str, Any]]
+
+
+def make_plan(
+    public: bool,
+    secret: str | None,
+    seeds: int = 3,
+    kitchens: list[int] | None = None,
+    episodes: list[int] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Plan:
+    from benchmark import manifest as mf
+    from benchmark.kitchens import TEST_KITCHENS
+
+    ks = sorted(set(kitchens)) if kitchens else list(TEST_KITCHENS)
+    if not set(ks) <= set(TEST_KITCHENS):
+        raise HarnessError(
+            f"kitchens {sorted(set(ks) - set(TEST_KITCHENS))} are not test kitchens "
+            f"({TEST_KITCHENS[0]}-{TEST_KITCHENS[-1]}): the leaderboard scores held-out kitchens"
+        )
+    if public:
+        man = mf.load_manifest()
+        entries = mf.select(man, seeds, ks)
+    else:
+        if not secret:
+            raise HarnessError(
+                f"no secret seed: set ${SECRET_ENV} (or --secret-seed) for the official "
+                "leaderboard, or pass --public to use the public development manifest"
+            )
+        if not 1 <= seeds <= 10:
+            raise HarnessError(f"--seeds {seeds} is out of range 1..10")
+        man = secret_manifest(secret, ks, seeds, progress)
+        entries = mf.select(man, seeds, ks)
+    if episodes is not None:
+        known = {e["index"] for e in entries}
+        missing = sorted(set(episodes) - known)
+        if missing:
+            raise HarnessError(
+                f"--episodes {missing[:5]} are not in the selected {len(entries)} episodes "
+                f"(indices {min(known)}..{max(known)})"
+            )
+        wanted = set(episodes)
+        entries = [e for e in entries if e["index"] in wanted]
+        episodes = sorted(wanted)
+    return Plan("public" if public else "secret", man["name"], man["hash"], seeds, ks, episodes,
+                entries)  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+
+def _versions() -> dict[str, str]:
+    from benchmark.runner import versions
+
+    return versions()
+
+
+def _benchmark_version() -> str:
+    return _versions().get("smart-help-bench", "unknown")
+
+
+def run_entry(runner: Any, agent: Any, entry: dict[str, Any]) -> dict[str, Any]:
+    """One episode through the runner; adds `failure` (the reason, or None)."""
+    record = runner.run(entry)
+    failure = getattr(agent, "failure", None) if agent is not None else None
+    if failure is not None:
+        record["error"] = f"{failure.reason}: {failure.message}"
+        record["failure"] = failure.reason
+    else:
+        record["failure"] = "error" if record.get("error") else None
+    return record
+
+
+def _runner(sub: Submission, backend: str, kitchens: list[int], agent: Any):
+    from benchmark.runner import EpisodeRunner
+
+    if sub.oracle:  # built-in oracle reference: in-process, gets HiddenInfo as under benchmark run
+        return EpisodeRunner(sub.entry, backend, kitchens, agent_kwargs=sub.args)
+    return EpisodeRunner(sub.spec, backend, kitchens, agent=agent)
+
+
+def check_backend(backend: str) -> None:
+    from benchmark.runner import RunError
+    from benchmark.runner import check_backend as check
+
+    try:
+        check(backend)
+    except RunError as e:
+        raise HarnessError(str(e)) from None
+
+
+def evaluate(
+    store: Store,
+    sub: Submission,
+    plan: Plan,
+    *,
+    name: str,
+    author: str | None = None,
+    notes: str | None = None,
+    backend: str | None = None,
+    limits: Limits | None = None,
+    resume: bool = False,
+    reference: bool = False,
+    user: str | None = None,
+    pass_env: tuple[str, ...] = (),
+    agent: SandboxedAgent | None = None,
+    on_start: Callable[[int, int], None] | None = None,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
+) -> int:
+    """Evaluate `sub` on `plan` and store it; returns the submission id.
+
+    With `resume`, continues the latest unfinished submission called `name` (which must have the
+    same code, manifest, backend, seeds, episodes, arguments and limits).
+    """
+    from benchmark import manifest as mf
+    from benchmark.runner import DEFAULT_BACKEND
+
+    backend = backend or DEFAULT_BACKEND
+    limits = limits or Limits()
+    check_backend(backend)
+    row = {
+        "name": name, "author": author, "notes": notes, "agent_spec": sub.spec, "kind": sub.kind,
+        "agent_args": sub.args, "oracle": int(sub.oracle), "reference": int(reference),
+        "code_hash": sub.code_hash, "code_blob": sub.blob() if sub.kind != "builtin" else None,
+        "benchmark_version": _benchmark_version(), "code_fingerprint": mf.code_fingerprint(),
+        "manifest_kind": plan.kind, "manifest_name": plan.manifest_name,
+        "manifest_hash": plan.manifest_hash, "backend": backend, "seeds": plan.seeds,
+        "kitchens": plan.kitchens, "episodes": plan.episodes, "n_episodes": len(plan.entries),
+        "limits": limits.to_json(),
+        "config": {"versions": _versions(), "submission": sub.to_json(), "worker_user": user,
+                   "pass_env": list(pass_env)},
+    }  # fmt: skip
+    if resume:
+        old = store.latest_running(name)
+        if old is None:
+            raise HarnessError(f"there is no unfinished submission named {name!r} to resume")
+        for key in ("code_hash", "manifest_hash", "backend", "seeds", "kitchens", "episodes",
+                    "agent_args", "limits"):  # fmt: skip
+            if old[key] != row[key]:
+                raise HarnessError(
+                    f"cannot resume submission {old['id']} ({name!r}): its {key} is {old[key]!r}, "
+                    f"this one's is {row[key]!r}"
+                )
+        sub_id = int(old["id"])
+        done = store.done_indices(sub_id)
+    else:
+        sub_id = store.create_submission(row)
+        done = set()
+    todo = [e for e in plan.entries if e["index"] not in done]
+    if on_start:
+        on_start(sub_id, len(done))
+    proxy = None
+    if todo:
+        if not sub.oracle:
+            proxy = agent or SandboxedAgent(sub, limits, user=user, pass_env=pass_env)
+        runner = _runner(sub, backend, plan.kitchens, proxy)
+        try:
+            for entry in todo:
+                record = run_entry(runner, proxy, entry)
+                store.add_episode(sub_id, record)
+                if on_record:
+                    on_record(record)
+        finally:
+            if proxy is not None:
+                proxy.close()
+    finalize(store, sub_id, plan)
+    return sub_id
+
+
+def finalize(store: Store, sub_id: int, plan: Plan) -> dict[str, Any]:
+    """Summary of all stored records (manifest order) + 'complete', in one transaction."""
+    from benchmark.runner import summarize
+
+    order = {e["index"]: i for i, e in enumerate(plan.entries)}
+    records = sorted(store.records(sub_id), key=lambda r: order[r["index"]])
+    if len(records) != len(plan.entries):
+        raise HarnessError(
+            f"submission {sub_id} has {len(records)} of {len(plan.entries)} episodes"
+        )
+    summary = summarize(records)
+    summary["n_failed"] = sum(1 for r in records if r.get("failure"))
+    summary["failures"] = {
+        reason: sum(1 for r in records if r.get("failure") == reason)
+        for reason in sorted({r["failure"] for r in records if r.get("failure")})
+    }
+    store.complete(sub_id, summary, summary["n_failed"])
+    return summary
+
+
+def probe(sub: Submission, limits: Limits, user: str | None = None,
+          pass_env: tuple[str, ...] = ()) -> SandboxedAgent | None:  # fmt: skip
+    """Start the submission once (so a malformed one fails before anything is stored)."""
+    if sub.oracle:
+        from agents.registry import AgentSpecError, make_agent
+
+        try:
+            make_agent(sub.entry, **sub.args)
+        except AgentSpecError as e:
+            raise SubmissionError(str(e)) from None
+        return None
+    agent = SandboxedAgent(sub, limits, user=user, pass_env=pass_env)
+    agent.start()
+    return agent
+
+
+# ----------------------------------------------------------------------------- verify
+
+
+@dataclasses.dataclass
+class Check:
+    index: int
+    ok: bool
+    differences: list[str]
+
+
+def stored_submission(row: dict[str, Any]) -> Submission:
+    """Rebuild what was evaluated from the store (the files themselves, for submitted code)."""
+    from leaderboard.sandbox import files_from_blob, resolve_submission
+
+    if row["kind"] == "builtin":
+        sub = resolve_submission(row["agent_spec"], row["agent_args"])
+    else:
+        cfg = row["config"]["submission"]
+        sub = Submission(row["agent_spec"], row["kind"], cfg["entry"],
+                         files_from_blob(row["code_blob"]), dict(row["agent_args"]),
+                         tuple(cfg.get("requirements", ())))  # fmt: skip
+    if sub.code_hash != row["code_hash"]:
+        raise HarnessError(
+            f"the code of submission {row['id']} changed since it was evaluated "
+            f"(hash {sub.code_hash[:12]} != {row['code_hash'][:12]})"
+        )
+    return sub
+
+
+def verify(
+    store: Store,
+    sub_id: int,
+    sample: int = 5,
+    secret: str | None = None,
+    user: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    on_check: Callable[[Check], None] | None = None,
+) -> list[Check]:
+    """Re-run `sample` of a submission's episodes and compare them with the stored records."""
+    row = store.submission(sub_id)
+    if row["status"] != "complete":
+        raise HarnessError(f"submission {sub_id} is not complete (resume it first)")
+    sub = stored_submission(row)
+    plan = make_plan(row["manifest_kind"] == "public", secret, row["seeds"], row["kitchens"],
+                     row["episodes"], progress)  # fmt: skip
+    if plan.manifest_hash != row["manifest_hash"]:
+        what = "the secret seed given" if plan.kind == "secret" else "the public manifest"
+        raise HarnessError(
+            f"{what} does not give submission {sub_id}'s manifest ({plan.manifest_hash[:12]} != "
+            f"{row['manifest_hash'][:12]})"
+        )
+    stored = {r["index"]: r for r in store.records(sub_id)}
+    picked = sorted(random.Random(sub_id).sample(sorted(stored), min(sample, len(stored))))
+    entries = {e["index"]: e for e in plan.entries}
+    limits = Limits(**row["limits"])
+    proxy = None if sub.oracle else SandboxedAgent(sub, limits, user=user)
+    runner = _runner(sub, row["backend"], plan.kitchens, proxy)
+    checks = []
+    try:
+        for idx in picked:
+            new = run_entry(runner, proxy, entries[idx])
+            old = stored[idx]
+            diffs = [k for k in REPRO_KEYS if old.get(k) != new.get(k)]
+            checks.append(Check(idx, not diffs, diffs))
+            if on_check:
+                on_check(checks[-1])
+    finally:
+        if proxy is not None:
+            proxy.close()
+    return checks
+
+
+# ----------------------------------------------------------------------------- baselines
+
+
+def builtin_agents(names: list[str] | None = None) -> list[tuple[str, bool]]:
+    """(name, oracle) of the registered agents (all, or the chosen ones, in the given order)."""
+    from agents import list_agents
+
+    registered = {name: oracle for name, _, oracle in list_agents()}
+    if names is None:
+        return sorted(registered.items())
+    unknown = [n for n in names if n not in registered]
+    if unknown:
+        raise HarnessError(f"unknown agents {unknown}; registered: {', '.join(sorted(registered))}")
+    return [(n, registered[n]) for n in names]
+
+
+def existing_reference(store: Store, sub: Submission, plan: Plan, backend: str) -> int | None:
+    """The id of a complete reference row of this agent, code and evaluation set, if any."""
+    for row in store.submissions("complete"):
+        if (row["reference"] and row["name"] == sub.spec and row["code_hash"] == sub.code_hash
+                and row["manifest_hash"] == plan.manifest_hash and row["backend"] == backend
+                and row["seeds"] == plan.seeds and row["kitchens"] == plan.kitchens
+                and row["episodes"] == plan.episodes and row["agent_args"] == sub.args):  # fmt: skip
+            return int(row["id"])
+    return None
