@@ -207,8 +207,8 @@ def test_prompt_is_deterministic(observed):
     assert json.dumps(a) == json.dumps(b)
     # History is capped, with a note of how much was left out.
     short, memory = prompts(info, observations, history=1)
-    if len(memory.trajectory) > 1:
-        assert "earlier not shown" in short[-1][1]["content"]
+    assert len(memory.trajectory) > 1
+    assert f"({len(memory.trajectory) - 1} earlier not shown)" in short[-1][1]["content"]
 
 
 def test_stub_answers_in_the_output_format_and_mirrors_a_failure(observed):
@@ -489,3 +489,14 @@ def test_benchmark_run_llm_records_agent_stats(tmp_path, monkeypatch):
     bad = CliRunner().invoke(app, [*args[:-2], "--out", str(tmp_path / "r2"), "--agent-arg",
                                    "backend=nope"])  # fmt: skip
     assert bad.exit_code == 2 and "unknown LLM backend 'nope'" in " ".join(bad.output.split())
+
+
+def test_show_tool_prints_prompts_and_replies():
+    from agents.llm.__main__ import app
+
+    result = CliRunner().invoke(app, ["--index", "0", "--steps", "2"])
+    assert result.exit_code == 0, result.output
+    for needle in ("Types of main agent", "Step 2 of 30.", P.VALID, "reply: 'Action: ", "(ok)"):
+        assert needle in result.output, needle
+    bad = CliRunner().invoke(app, ["--agent-arg", "backend=nope"])
+    assert bad.exit_code == 2 and "unknown LLM backend" in bad.output

@@ -31,6 +31,7 @@ DEFAULT_BASE_URL = "https://api.openai.com/v1"
 ENV_MODEL = "SMART_HELP_LLM_MODEL"
 ENV_BASE_URL = "SMART_HELP_LLM_BASE_URL"
 ENV_API_KEY = "SMART_HELP_LLM_API_KEY"
+BACKENDS = ("stub", "openai")
 
 
 class LLMBackendError(RuntimeError):

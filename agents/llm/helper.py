@@ -19,6 +19,7 @@ for a helper that waits; `on_error="wait"` turns it into a counted Wait instead.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,14 @@ import numpy as np
 from agents.base import Helper
 from agents.llm import parser as R
 from agents.llm import prompt as P
-from agents.llm.backends import LLMBackendError, make_backend
+from agents.llm.backends import (
+    BACKENDS,
+    ENV_MODEL,
+    STUB_MODEL,
+    Backend,
+    LLMBackendError,
+    make_backend,
+)
 from agents.llm.cache import ResponseCache, request_key
 from benchmark.world.public import EpisodeInfo
 
@@ -39,6 +47,7 @@ _COUNTERS = (
     "ambiguous",
     "invalid_actions",  # unknown entity, or not allowed by the action mask
     "fallback_waits",  # Waits taken because of any of the above
+    "prompt_chars",  # characters of all prompts (system + user), for cost estimates
 )
 
 
@@ -103,23 +112,17 @@ class LLMHelper(Helper):
             "top_p": top_p,
             "seed": sample_seed,
         }
-        if self.offline:
-            # No client, no network: only the cache key's model is needed.
-            if backend == "stub":
-                from agents.llm.backends import STUB_MODEL
-
-                self.model = STUB_MODEL
-            else:
-                import os
-
-                from agents.llm.backends import ENV_MODEL
-
-                self.model = model or os.environ.get(ENV_MODEL) or ""
-                if not self.model:
-                    raise ValueError(
-                        f"offline=true needs the model name (model=... or {ENV_MODEL})"
-                    )
-            self.backend = None
+        if backend not in BACKENDS:
+            raise LLMBackendError(f"unknown LLM backend {backend!r}; choose stub or openai")
+        if api not in ("chat", "completions"):
+            raise ValueError(f"api must be 'chat' or 'completions', got {api!r}")
+        if backend == "stub" and model is not None:
+            raise ValueError("backend=stub takes no model (did you mean backend=openai?)")
+        self.backend: Backend | None = None
+        if self.offline:  # no client, no network: only the model name (part of the key)
+            self.model = STUB_MODEL if backend == "stub" else model or os.environ.get(ENV_MODEL)
+            if not self.model:
+                raise ValueError(f"offline=true needs the model name (model=... or {ENV_MODEL})")
         else:
             kwargs: dict[str, Any] = {}
             if backend == "openai":
@@ -127,8 +130,6 @@ class LLMHelper(Helper):
                     model=model, base_url=base_url, api_key=api_key, api=api, timeout=timeout,
                     retries=retries, check=_flag(check, "check"),
                 )  # fmt: skip
-            elif model is not None and backend == "stub":
-                raise ValueError("backend=stub takes no model (did you mean backend=openai?)")
             self.backend = make_backend(backend, **kwargs)
             self.model = self.backend.model
         self.episode_info: EpisodeInfo | None = None
@@ -138,6 +139,7 @@ class LLMHelper(Helper):
         self.counts = dict.fromkeys(_COUNTERS, 0)
         self.log: list[dict[str, Any]] = []
         self.memory = P.Memory()
+        self.last_messages: list[dict[str, str]] = []
 
     # ----------------------------------------------------------------- protocol
 
@@ -158,6 +160,8 @@ class LLMHelper(Helper):
     def act(self, observation: Any) -> int:
         self.counts["decisions"] += 1
         messages = self.messages(observation)
+        self.last_messages = messages
+        self.counts["prompt_chars"] += sum(len(m["content"]) for m in messages)
         text = self.reply(messages)
         if text is None:  # a backend error with on_error=wait
             parsed = R.Parsed(0, "backend_error")
