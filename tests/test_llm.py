@@ -15,6 +15,8 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from toy_kitchen import toy_kitchen
 from typer.testing import CliRunner
 
@@ -100,6 +102,20 @@ def test_parser_turns_bad_output_into_a_counted_wait(text, status):
     parsed = R.parse_action(text, TABLE, MASK)
     assert parsed.status == status, parsed
     assert parsed.action == 0 and not parsed.ok
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.text(
+        alphabet=st.sampled_from(list("ActionPickUp()_0123 :\n`\"'{}WaitOpenClosePotato_Fridge")),
+        max_size=80,
+    )
+)
+def test_parser_never_raises_and_only_returns_allowed_actions(text):
+    parsed = R.parse_action(text, TABLE, MASK)
+    assert parsed.status in (R.OK, R.PARSE_FAILURE, R.AMBIGUOUS, R.INVALID)
+    assert 0 <= parsed.action < T.N_ACTIONS and bool(MASK[parsed.action])
+    assert parsed.ok or parsed.action == 0
 
 
 def test_parser_round_trips_every_action_name():

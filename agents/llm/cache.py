@@ -57,13 +57,19 @@ class ResponseCache:
 
     def _conn(self) -> sqlite3.Connection:
         if self._db is None:
-            self.directory.mkdir(parents=True, exist_ok=True)
-            db = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
-            db.execute("PRAGMA journal_mode=WAL")
-            db.execute(
-                "CREATE TABLE IF NOT EXISTS responses (key TEXT PRIMARY KEY, model TEXT NOT NULL, "
-                "request TEXT NOT NULL, response TEXT NOT NULL, created REAL NOT NULL)"
-            )
+            try:
+                self.directory.mkdir(parents=True, exist_ok=True)
+                db = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
+                db.execute("PRAGMA journal_mode=WAL")
+                db.execute(
+                    "CREATE TABLE IF NOT EXISTS responses (key TEXT PRIMARY KEY, model TEXT NOT "
+                    "NULL, request TEXT NOT NULL, response TEXT NOT NULL, created REAL NOT NULL)"
+                )
+            except (OSError, sqlite3.OperationalError):
+                if not self.path.exists():
+                    raise
+                # A cache copied read-only (e.g. shipped with results): replay from it as is.
+                db = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True, isolation_level=None)
             self._db = db
         return self._db
 
