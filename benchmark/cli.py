@@ -292,6 +292,10 @@ def table_cmd(
         result = _guard(
             _run_one, name, seeds, backend, kitchens, jobs, run_dir, resume, manifest, False, args
         )
+        # Label stand-ins so nobody reads them as the real thing (the LLM helper's offline stub).
+        backends = {(r.get("agent_stats") or {}).get("backend") for r in result.records}
+        if name == "llm" and backends == {"stub"} and "backend" not in label:
+            label = f"{label} (stub)"
         rows.append((label, result.config["oracle"], result.summary))
     header = ["agent", *METRICS]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]

@@ -17,6 +17,7 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
+import re
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
@@ -73,6 +74,14 @@ def make_backend_env(backend: str, kitchens: Iterable[int]) -> Any:
 
 class RunError(ValueError):
     """A user-facing problem with a run (bad arguments, existing output, unknown backend)."""
+
+
+_SECRET_KEY = re.compile(r"key|token|secret|password", re.IGNORECASE)
+
+
+def redact_agent_args(agent_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The agent arguments as saved in config.json: secrets (api_key=..., token=...) as '***'."""
+    return {k: "***" if _SECRET_KEY.search(k) else v for k, v in agent_kwargs.items()}
 
 
 def episode_seed(entry: dict[str, Any]) -> int:
@@ -346,7 +355,7 @@ def evaluate(
     entries = mf.select(man, seeds, wanted)
     run_config = {
         "agent": agent,
-        "agent_args": agent_kwargs,
+        "agent_args": redact_agent_args(agent_kwargs),
         "oracle": bool(getattr(probe, "oracle", False)),
         "backend": backend,
         "seeds": seeds,

@@ -232,3 +232,12 @@ def test_agent_args_reach_the_constructor_and_resume_checks_them(tmp_path):
 def test_backends_command_lists_the_kernel():
     result, output = invoke("backends")
     assert result.exit_code == 0 and "kernel" in output and "default" in output
+
+
+def test_secret_agent_args_are_not_written_to_config():
+    from benchmark.runner import redact_agent_args
+
+    args = {"api_key": "sk-123", "AUTH_TOKEN": "t", "model": "m", "temperature": 0}
+    assert redact_agent_args(args) == {
+        "api_key": "***", "AUTH_TOKEN": "***", "model": "m", "temperature": 0,
+    }  # fmt: skip
