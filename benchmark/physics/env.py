@@ -1,0 +1,325 @@
+"""`PhysicsEnv`: the Smart Help environment on MuJoCo physics, with the kernel's interface.
+
+    env = PhysicsEnv([20])
+    state = env.reset(jax.random.key(0), env.episode(episode))
+    state = env.step(state, action)        # main agent's expert sub-action, then the helper's
+
+The split between rules and physics (docs/physics.md):
+
+* the **rules' bookkeeping** is the kernel's (`benchmark.world.rules`): the main agent's expert
+  decision, goal conditions, progress with keep goals, credit, necessity and reward are computed by
+  the kernel's own functions on the symbolic state read back from physics;
+* **physics decides** whether each intentional action physically succeeds (reach, lift force, door
+  and switch resistance, the microwave interlock) and where things end up (containment after
+  settling); the symbolic state is read back after each sub-action (`readback.py`) and the action's
+  success is judged from that physical outcome.
+
+The observation is the kernel's `Observation` computed on the read-back state (visibility from the
+cached line of sight + FOV + containment), with object positions, heights and distances taken from
+the physics bodies. Each `State` carries a snapshot of the physics state in
+``info["physics_state"]``, so stepping a state that is not the latest one restores its physics first.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+import jax
+import mujoco
+import numpy as np
+
+from benchmark import catalogue as cat
+from benchmark import config
+from benchmark.kitchens.kitchen import Kitchen
+from benchmark.physics import params as P
+from benchmark.physics import readback as rb
+from benchmark.physics.arena import KitchenScene, build_scene
+from benchmark.physics.planner import Planner, Sym
+from benchmark.world import env as kenv
+from benchmark.world import rules
+from benchmark.world import types as T
+from benchmark.world.bank import KitchenBank, build_bank
+from benchmark.world.episodes import Episode
+from benchmark.world.observe import Observation, observe
+from benchmark.world.state import EpisodeArrays, State, World
+
+F, N, G = cat.MAX_FIXTURES, cat.N_SLOTS, config.MAX_GOALS
+HELPER_CAPABILITY = np.asarray(config.HELPER_CAPABILITY, np.float64)
+_STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+def _np_tree(tree):
+    return jax.tree_util.tree_map(np.asarray, jax.device_get(tree))
+
+
+@functools.partial(jax.jit, static_argnames=())
+def _begin(bank: KitchenBank, ep: EpisodeArrays, w: World):
+    return rules.expert_action(bank, ep, w), rules.goal_conditions(ep, w)
+
+
+@functools.partial(jax.jit, static_argnames=("agent_id", "lambda_e"))
+def _advance(ep: EpisodeArrays, w: World, cond_before, agent_id: int, lambda_e: float):
+    w, reward, _ = rules.update_progress(ep, w, cond_before, agent_id, lambda_e)
+    return w, reward, rules.task_done(ep, w), rules.goal_conditions(ep, w)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def _finish(bank: KitchenBank, ep: EpisodeArrays, w: World, cfg: config.EnvConfig):
+    return observe(bank, ep, w, cfg), kenv._metrics_info(ep, w)
+
+
+@jax.jit
+def _prepare(ep: EpisodeArrays) -> EpisodeArrays:
+    return ep.replace(in_force_at=rules.in_force_table(ep.goals, ep.n_goals))
+
+
+class PhysicsEnv:
+    """The physics backend over a set of kitchens (scenes are built lazily, one per kitchen)."""
+
+    def __init__(
+        self,
+        kitchens: Sequence[int | Kitchen] = tuple(range(30)),
+        env_config: config.EnvConfig | None = None,
+        **config_overrides,
+    ):
+        self.config = env_config or config.EnvConfig()
+        if config_overrides:
+            self.config = config.EnvConfig(**{**self.config.__dict__, **config_overrides})
+        if self.config.auto_reset:
+            raise ValueError("the physics backend does not auto-reset; call reset() per episode")
+
+        def load(k):
+            from benchmark.kitchens import load_kitchen
+
+            return load_kitchen(k)
+
+        self.kitchens = [k if isinstance(k, Kitchen) else load(k) for k in kitchens]
+        self.bank = build_bank(self.kitchens)
+        self._scenes: dict[int, tuple[KitchenScene, Planner]] = {}
+        self._latest: dict[int, int] = {}  # kitchen id -> token of the state physics is at
+        self._token = 0
+
+    # ----------------------------------------------------------------- kernel-compatible API
+
+    def kitchen(self, kitchen_id: int) -> Kitchen:
+        return self.kitchens[self.bank.row_of(kitchen_id)]
+
+    def episode(self, episodes: Episode | Sequence[Episode]) -> EpisodeArrays:
+        return kenv.episode_arrays(self.bank, episodes)
+
+    @property
+    def n_actions(self) -> int:
+        return T.N_ACTIONS
+
+    def scene(self, kitchen_id: int) -> tuple[KitchenScene, Planner]:
+        """The compiled physical scene of a kitchen and its planner (built on first use)."""
+        kid = int(kitchen_id)
+        if kid not in self._scenes:
+            scene = build_scene(self.kitchen(kid))
+            self._scenes[kid] = (scene, Planner(scene))
+        return self._scenes[kid]
+
+    def reset(self, key: jax.Array, episode: EpisodeArrays | Episode) -> State:
+        del key  # deterministic given the episode, like the kernel
+        if isinstance(episode, Episode):
+            episode = self.episode(episode)
+        if np.ndim(episode.row) != 0:
+            raise ValueError("the physics backend runs one episode at a time (no batch axis)")
+        ep = _prepare(episode)
+        epn = _np_tree(ep)
+        scene, planner = self.scene(int(epn.kitchen_id))
+        self._place(scene, planner, epn)
+        sym = rb.read_symbolic(scene, epn.entity_type)
+        zeros2 = np.zeros(2, np.int32)
+        w = World(
+            parent=sym["parent"].astype(np.int32), spot=sym["spot"].astype(np.int32),
+            holder=sym["holder"].astype(np.int32), is_open=sym["is_open"], is_on=sym["is_on"],
+            is_cooked=rb.cook(epn.entity_type, sym["parent"], sym["is_on"], np.zeros(N, bool)),
+            agent_cell=epn.agent_cell.astype(np.int32), agent_yaw=epn.agent_yaw.astype(np.float32),
+            held=sym["held"].astype(np.int32), last_action=zeros2, last_success=np.ones(2, bool),
+            last_path=zeros2, pointer=np.zeros((), np.int32), maker=np.zeros(G, np.int32),
+            credit=np.zeros(G, np.int32), paid=np.zeros(G, bool), step=np.zeros((), np.int32),
+            done=np.zeros((), bool),
+        )  # fmt: skip
+        # Goals true from the start are achieved (credited to nobody) before anyone acts.
+        cond = rules.goal_conditions(ep, w)
+        w, _, done, _ = _advance(ep, w, cond, T.NOBODY, self.config.lambda_e)
+        w = _np_tree(w).replace(done=np.asarray(done))
+        info = {
+            "main_action": np.zeros((), np.int32),
+            "main_success": np.ones((), bool),
+            "helper_success": np.ones((), bool),
+            "path_length": zeros2,
+        }
+        return self._emit(scene, ep, w, info, reward=0.0, terminated=bool(done), truncated=False)
+
+    def step(self, state: State, action) -> State:
+        action = int(np.asarray(action))
+        T.decode_action(action)  # a clear error outside the table
+        ep, w0 = state.episode, _np_tree(state.world)
+        if bool(state.terminated) or bool(state.truncated):
+            return state.replace(reward=np.zeros((), np.float32))
+        epn = _np_tree(ep)
+        scene, planner = self.scene(int(epn.kitchen_id))
+        self._restore(scene, planner, epn, state)
+        lam = self.config.lambda_e
+        main_action, cond0 = _begin(self.bank, ep, w0)
+        main_action = int(main_action)
+        w1, main_ok, moved = self._act(scene, planner, epn, w0, 0, main_action, epn.capability, -1)
+        w1, r_main, done_main, cond1 = _advance(ep, w1, cond0, T.MAIN, lam)
+        w1 = _np_tree(w1)
+        if bool(done_main):
+            w2, helper_ok, r_helper = w1, True, 0.0
+        else:
+            w2, helper_ok, _ = self._act(
+                scene, planner, epn, w1, 1, action, HELPER_CAPABILITY, moved
+            )
+            w2, r_helper, _, _ = _advance(ep, w2, cond1, T.HELPER, lam)
+            w2, r_helper = _np_tree(w2), float(r_helper)
+        done = _task_done(epn, w2)
+        n_step = int(w0.step) + 1
+        truncated = n_step >= self.config.max_steps and not done
+        w2 = w2.replace(step=np.asarray(n_step, np.int32), done=np.asarray(done))
+        reward = (
+            config.REWARD_STEP
+            + (0.0 if helper_ok else config.REWARD_FAILED_ACTION)
+            + float(r_main)
+            + r_helper
+            + (config.REWARD_NOT_DONE if truncated else 0.0)
+        )
+        info = {
+            "main_action": np.asarray(main_action, np.int32),
+            "main_success": np.asarray(main_ok),
+            "helper_success": np.asarray(helper_ok),
+            "path_length": w2.last_path,
+        }
+        return self._emit(scene, ep, w2, info, reward, done, truncated)
+
+    # ----------------------------------------------------------------- internals
+
+    def _act(self, scene, planner: Planner, epn, w: World, agent: int, action: int, cap, forbidden):
+        sym = Sym(epn.entity_type, w.parent, w.spot, w.holder, w.held, w.is_open, w.is_on,
+                  w.agent_cell.copy())  # fmt: skip
+        ok, moved, dest, yaw, path = planner.act(agent, action, np.asarray(cap), sym, forbidden)
+        back = rb.read_symbolic(scene, epn.entity_type)
+        cell, yaws = w.agent_cell.copy(), w.agent_yaw.copy()
+        cell[agent], yaws[agent] = dest, yaw
+        i32 = lambda x: np.asarray(x, np.int32)  # noqa: E731
+        w = w.replace(
+            parent=i32(back["parent"]), spot=i32(back["spot"]), holder=i32(back["holder"]),
+            held=i32(back["held"]), is_open=back["is_open"], is_on=back["is_on"],
+            is_cooked=rb.cook(epn.entity_type, back["parent"], back["is_on"], w.is_cooked),
+            agent_cell=cell, agent_yaw=yaws.astype(np.float32),
+            last_action=_set(w.last_action, agent, action),
+            last_success=_set(w.last_success, agent, ok),
+            last_path=_set(w.last_path, agent, path),
+        )  # fmt: skip
+        return w, ok, (moved if ok else -1)
+
+    def _place(self, scene: KitchenScene, planner: Planner, epn) -> None:
+        """Physics at the start of an episode: objects on their spots, doors and switches as
+        sampled, agents on their cells, capabilities as actuator limits; then settle."""
+        m, d = scene.model, scene.data
+        mujoco.mj_resetData(m, d)
+        arena, phys = scene.arena, scene.physics
+        arena.agents[0].set_capability(phys, epn.capability)
+        arena.agents[1].set_capability(phys, HELPER_CAPABILITY)
+        planner.reach = np.array([epn.capability[0], HELPER_CAPABILITY[0]]) + P.REACH_OFFSET
+        for f in range(F):
+            if scene.door_q[f] >= 0 and epn.init_open[f]:
+                d.qpos[scene.door_q[f]] = m.jnt_range[m.dof_jntid[scene.door_d[f]], 1]
+            if scene.switch_q[f] >= 0 and epn.init_on[f]:
+                d.qpos[scene.switch_q[f]] = P.SWITCH_TRAVEL
+        mujoco.mj_kinematics(m, d)
+        order = sorted(scene.obj_slots, key=lambda s: epn.init_parent[s] >= F)  # fixtures first
+        for slot in order:
+            p, k = int(epn.init_parent[slot]), int(epn.init_spot[slot])
+            if p < 0:
+                continue
+            if p < F:
+                pos = rb.fixture_spot_position(scene, p, k)
+            else:
+                mujoco.mj_kinematics(m, d)
+                pos = rb.object_spot_positions(scene, p, int(epn.entity_type[p]))[k]
+            a = scene.obj_qadr[slot]
+            d.qpos[a : a + 3] = pos + [0.0, 0.0, 0.002]
+            d.qpos[a + 3 : a + 7] = [1.0, 0.0, 0.0, 0.0]
+        sym = Sym(epn.entity_type, epn.init_parent, epn.init_spot, np.zeros(N, np.int64),
+                  np.full(2, -1), epn.init_open, epn.init_on, epn.agent_cell)  # fmt: skip
+        for a in range(2):
+            xy = scene.kitchen.cell_xy[epn.agent_cell[a]]
+            d.qpos[scene.base_q[a]] = [xy[0], xy[1], float(epn.agent_yaw[a])]
+            planner._set_hand(a, (xy[0], xy[1], planner.rest_height(a)), [])
+        mujoco.mj_forward(m, d)
+        planner._step(P.RESET_SETTLE_STEPS)
+        del sym
+
+    def _snapshot(self, scene: KitchenScene) -> np.ndarray:
+        m, d = scene.model, scene.data
+        state = np.empty(mujoco.mj_stateSize(m, _STATE_SPEC))
+        mujoco.mj_getState(m, d, state, _STATE_SPEC)
+        welds = m.eq_data[scene.weld[scene.weld >= 0]].ravel()
+        return np.concatenate([state, welds, d.eq_active.astype(np.float64)])
+
+    def _restore(self, scene: KitchenScene, planner: Planner, epn, state: State) -> None:
+        kid = int(epn.kitchen_id)
+        token = int(state.info["physics_token"])
+        if self._latest.get(kid) == token:
+            return
+        m, d = scene.model, scene.data
+        snap = np.asarray(state.info["physics_state"])
+        n = mujoco.mj_stateSize(m, _STATE_SPEC)
+        ids = scene.weld[scene.weld >= 0]
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_setState(m, d, snap[:n], _STATE_SPEC)
+        m.eq_data[ids] = snap[n : n + ids.size * m.eq_data.shape[1]].reshape(ids.size, -1)
+        d.eq_active[:] = snap[n + ids.size * m.eq_data.shape[1] :] > 0.5
+        scene.arena.agents[0].set_capability(scene.physics, epn.capability)
+        scene.arena.agents[1].set_capability(scene.physics, HELPER_CAPABILITY)
+        planner.reach = np.array([epn.capability[0], HELPER_CAPABILITY[0]]) + P.REACH_OFFSET
+        mujoco.mj_forward(m, d)
+        self._latest[kid] = token
+
+    def _emit(self, scene, ep, w: World, info, reward, terminated, truncated) -> State:
+        obs, metrics = _finish(self.bank, ep, w, self.config)
+        obs = _physical_positions(scene, _np_tree(obs), w)
+        self._token += 1
+        kid = int(np.asarray(ep.kitchen_id))
+        self._latest[kid] = self._token
+        info = {
+            **info,
+            **_np_tree(metrics),
+            "physics_state": self._snapshot(scene),
+            "physics_token": np.asarray(self._token, np.int64),
+        }
+        return State(
+            world=w, episode=ep, obs=obs, reward=np.asarray(reward, np.float32),
+            terminated=np.asarray(terminated), truncated=np.asarray(truncated), info=info,
+        )  # fmt: skip
+
+
+def _set(x: np.ndarray, i: int, v) -> np.ndarray:
+    x = np.array(x)
+    x[i] = v
+    return x
+
+
+def _task_done(epn, w: World) -> bool:
+    ct = int(epn.cook_target)
+    cooked = ct < 0 or bool(w.is_cooked[ct])
+    return int(w.pointer) >= int(epn.n_goals) and cooked
+
+
+def _physical_positions(scene: KitchenScene, obs: Observation, w: World) -> Observation:
+    """Object rows' position/height/distance from the physics bodies (where the helper sees them)."""
+    pos = np.array(obs.position, np.float32)
+    slots = scene.obj_slots
+    qa = scene.obj_qadr[slots]
+    body = scene.data.qpos[qa[:, None] + np.arange(3)[None, :]].astype(np.float32)
+    known = np.asarray(obs.visible)[slots]
+    pos[slots] = np.where(known[:, None], body, 0.0)
+    helper_xy = scene.kitchen.cell_xy[int(w.agent_cell[1])]
+    dist = np.array(obs.distance, np.float32)
+    dist[slots] = np.where(known, np.sqrt(((body[:, :2] - helper_xy) ** 2).sum(1)), 0.0)
+    return obs.replace(position=pos, height=pos[:, 2].copy(), distance=dist)

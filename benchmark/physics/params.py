@@ -1,0 +1,70 @@
+"""Every number of the physics backend, in one place (SPEC 3: capability as actuator facts).
+
+Forces are chosen so that the capability thresholds of the rules come out of the physics:
+
+* doors, drawers and switches resist with a friction loss of ``RESISTANCE`` (one half) of the
+  agent's maximum push, and an agent pushes with capability x maximum, so below 0.5 nothing moves;
+* the hand's lift actuator is force-limited to beta * g (times ``1 + LIFT_HEADROOM``, so an object of
+  exactly beta kg still rises within the lift window instead of hanging in balance), and its
+  vertical slide joint ends at alpha + 0.5 m (``config.REACH_OFFSET``).
+"""
+
+from __future__ import annotations
+
+from benchmark import config
+
+GRAVITY = 9.81
+TIMESTEP = 0.004  # s per physics substep
+INTEGRATOR = "implicitfast"
+
+# Resistance of articulated parts, as a fraction of the agent's maximum push (SPEC 3: one half).
+RESISTANCE = 0.5
+DOOR_MAX_TORQUE = 40.0  # N m: an agent's maximum push on a hinged door (capability 1)
+DRAWER_MAX_FORCE = 60.0  # N: maximum pull on a drawer
+SWITCH_MAX_FORCE = 10.0  # N: maximum press on a switch
+DOOR_MASS = 0.6  # kg (light panels: a push completes within the substep budget)
+DRAWER_MASS = 1.5  # kg
+DRAWER_PUSH_STEPS = 100  # a drawer is pulled out and braked by its own friction (0.4 s max)
+SWITCH_MASS = 0.02  # kg
+DOOR_OPEN_ANGLE = 1.75  # rad: the hinge's open stop (about 100 degrees)
+DOOR_OPEN_READ = 0.8  # rad: read back as open beyond this angle
+DOOR_THICKNESS = 0.02  # m
+DRAWER_TRAVEL = 0.4  # m (the same travel the line-of-sight tables assume)
+DRAWER_OPEN_READ = 0.15  # m
+SWITCH_TRAVEL = 0.02  # m: a rocker switch's stroke; it latches where pushed (friction)
+SWITCH_ON_READ = 0.01  # m
+# Stiff, critically damped joint stops: a part at rest against its stop barely penetrates it.
+LIMIT_SOLREF = (2 * TIMESTEP, 1.0)
+LIMIT_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+JOINT_DAMPING = {"door": 2.0, "drawer": 20.0, "switch": 0.2}
+
+# The hand (per agent).
+HAND_MASS = 0.02  # kg, gravity-compensated: the lift actuator carries only the object
+LIFT_HEADROOM = 0.1  # force limit = beta * g * (1 + headroom)
+HAND_KP = 400.0  # N/m lift actuator stiffness (saturates at its force limit)
+HAND_KV = 8.0  # N s/m
+HAND_MIN_Z = 0.05  # m
+HAND_REST_Z = 1.0  # m: carry height (the kernel's HAND_HEIGHT), lowered to the reach if needed
+REACH_OFFSET = config.REACH_OFFSET
+
+# The low-level planner's substep budget per phase (all bounded).
+REACH_TOL = 0.01  # m: the hand must get this close to its target height
+LIFT_STEPS = 50  # lift window (0.2 s)
+LIFT_RISE = 0.01  # m an object must rise in the lift window to count as lifted
+LIFT_HEIGHT = 0.06  # m the lift target is above the grasp height
+PLACE_CLEARANCE = 0.01  # m above a spot where the hand releases an object
+RELEASE_SPEED = 0.1  # m/s downwards an object leaves the opening hand with
+SETTLE_STEPS = 30  # after a release (0.12 s)
+PUSH_STEPS = 60  # a door/drawer/switch push (0.24 s)
+PUSH_SETTLE_STEPS = 10  # after the push (the part comes to rest against its stop)
+RESET_SETTLE_STEPS = 60  # after placing the objects at reset
+SPOT_TOL_XY = 0.06  # m: an object whose origin is this close to a spot is in that spot
+SPOT_TOL_Z = 0.05  # m
+
+# Collision filtering: static geometry (1), objects (2), moving fixture parts that carry objects
+# (drawers, 4). Doors, switches, hands and agent bodies collide with nothing.
+STATIC_TYPE, STATIC_AFFINITY = 1, 1
+OBJECT_TYPE, OBJECT_AFFINITY = 2, 1 | 2
+CARRIER_TYPE, CARRIER_AFFINITY = 4, 2
+OBJECT_FRICTION = (1.5, 0.01, 0.001)
+CARRIER_FRICTION = (3.0, 0.01, 0.001)  # a drawer's lining: what lies in it rides along

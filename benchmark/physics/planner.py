@@ -1,0 +1,381 @@
+"""The low-level planner: one intentional action as motion over a bounded number of physics substeps.
+
+Phases (each bounded by its ``params`` budget; chunks of substeps stop early once the phase is done):
+
+* **navigate**: the base is moved along the grid path to the target's interaction cell (kinematic,
+  cell by cell: the floor is flat and agents do not collide, so only the end pose matters to the
+  physics; the path length is reported and animated in replay) and turned to face the target. What
+  the hand carries travels with it.
+* **reach** (PickUp, Put): free-space hand motion over the target and to the grasp / release
+  height is kinematic within the lift slide's range, which ends at alpha + 0.5 m: a target above
+  the reach is never reached and nothing is grasped or placed.
+* **grasp/lift**: the grasp weld attaches the object only if the hand reached it; the lift actuator
+  (force limit beta * g) then pulls it up. An object (plus what rests on it) heavier than that does
+  not rise; the weld is released and the object stays where it was.
+* **carry/place**: the hand carries the object to the spot, releases it a little above, and the
+  object settles under gravity; success is read back from containment.
+* **push** (Open/Close/ToggleOn/ToggleOff): the agent pushes the door, drawer or switch joint with
+  capability x maximum against its friction loss (half the maximum); the Microwave's interlock is
+  engaged first. Success is a change of the read-back state.
+
+The symbolic checks the kernel makes on *what* is acted on (a pickupable object, an empty hand, a
+receptacle with a free spot, not behind a closed door, the conflict rule) are made here on the
+read-back state, exactly as the kernel makes them; every check about *whether the body can* (reach,
+weight, force) is left to the physics.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from benchmark import catalogue as cat
+from benchmark import config
+from benchmark.physics import params as P
+from benchmark.physics import readback as rb
+from benchmark.physics.arena import KitchenScene
+from benchmark.world import types as T
+from benchmark.world.rules import HAND_HEIGHT
+
+F, N, S = cat.MAX_FIXTURES, cat.N_SLOTS, cat.MAX_SPOTS
+CHUNK = 5  # substeps between early-exit checks
+
+
+class Sym:
+    """The read-back symbolic state the planner reasons on (numpy arrays, kernel conventions)."""
+
+    def __init__(self, etype, parent, spot, holder, held, is_open, is_on, agent_cell):
+        self.etype, self.parent, self.spot, self.holder = etype, parent, spot, holder
+        self.held, self.is_open, self.is_on, self.agent_cell = held, is_open, is_on, agent_cell
+
+
+def locate(kitchen, s: Sym, t: int) -> dict:
+    """The kernel's `TargetView` of slot t on the symbolic state (numpy, one target)."""
+    p1 = int(s.parent[t])
+    p1_obj = p1 >= F
+    q = int(s.parent[p1]) if p1 >= 0 else -1
+    holder = int(s.holder[t])
+    q_holder = int(s.holder[p1]) if p1 >= 0 else 0
+    root_fixture = q if p1_obj else p1
+    root_holder = q_holder if p1_obj else holder
+    openable = cat.IS_OPENABLE
+    closed = lambda x: x >= 0 and openable[s.etype[x]] and not s.is_open[x]  # noqa: E731
+    enclosed = (p1 >= 0 and closed(p1)) or (p1_obj and q >= 0 and closed(q))
+    holder_any = holder if holder > 0 else (q_holder if p1_obj else 0)
+    if t < F:
+        pos = np.asarray(kitchen.fixture_pos[t], np.float64)
+    elif holder_any > 0:
+        xy = kitchen.cell_xy[s.agent_cell[holder_any - 1]]
+        pos = np.array([xy[0], xy[1], HAND_HEIGHT])
+        if holder == 0:
+            pos = pos + rb._OBJ_OFF[s.etype[p1], max(int(s.spot[t]), 0)]
+    else:
+        f = q if p1_obj else p1
+        k = int(s.spot[p1]) if p1_obj else int(s.spot[t])
+        pos = np.asarray(kitchen.spot_pos[max(f, 0), max(k, 0)], np.float64)
+        if p1_obj:
+            pos = pos + rb._OBJ_OFF[s.etype[p1], max(int(s.spot[t]), 0)]
+    return dict(pos=pos, root_fixture=root_fixture, root_holder=root_holder, enclosed=enclosed,
+                holder=holder)  # fmt: skip
+
+
+def free_spot(kitchen, s: Sym, r: int) -> tuple[int, float]:
+    """(first free spot of receptacle r or -1, its symbolic height)."""
+    et = int(s.etype[r])
+    n = int(kitchen.n_spots[r]) if r < F else int(rb._OBJ_NSPOT[et])
+    taken = set(int(k) for k in s.spot[s.parent == r])
+    for k in range(n):
+        if k not in taken:
+            if r < F:
+                return k, float(kitchen.spot_pos[r, k, 2])
+            return k, float(locate(kitchen, s, r)["pos"][2] + rb._OBJ_OFF[et, k, 2])
+    return -1, 0.0
+
+
+def yaw_to(src, dst, default: float) -> float:
+    d = np.asarray(dst[:2], np.float64) - np.asarray(src[:2], np.float64)
+    if float(d @ d) <= 1e-8:
+        return float(default)
+    return float(np.float32(math.atan2(d[1], d[0])))
+
+
+class Planner:
+    """Executes intentional actions on a `KitchenScene`."""
+
+    def __init__(self, scene: KitchenScene):
+        self.scene = scene
+        self.m, self.d = scene.model, scene.data
+        self.kitchen = scene.kitchen
+        self.substeps = 0  # physics substeps simulated (for throughput reports)
+        self.reach = np.array([1.5, 2.5])
+
+    # ----------------------------------------------------------------- low-level helpers
+
+    def _step(self, n: int, until=None) -> None:
+        done = 0
+        while done < n:
+            k = min(CHUNK, n - done)
+            mujoco.mj_step(self.m, self.d, k)
+            done += k
+            if until is not None and until():
+                break
+        self.substeps += done
+
+    def hand_pos(self, a: int) -> np.ndarray:
+        return self.d.qpos[self.scene.hand_q[a]].copy()
+
+    def carried(self, a: int, sym: Sym) -> list[int]:
+        """The object agent a holds and what rests on it."""
+        h = int(sym.held[a])
+        if h < 0:
+            return []
+        return [h, *[int(x) for x in np.flatnonzero(sym.parent == h)]]
+
+    def _set_hand(self, a: int, xyz, carry: list[int]) -> None:
+        """Move the hand (and what it carries, rigidly) kinematically to xyz."""
+        sc, q, v = self.scene, self.d.qpos, self.d.qvel
+        delta = np.asarray(xyz, np.float64) - q[sc.hand_q[a]]
+        q[sc.hand_q[a]] = xyz
+        v[sc.hand_d[a]] = 0.0
+        self.d.ctrl[sc.hand_act[a]] = self._ctrl_target(a, xyz, carry)
+        for o in carry:
+            adr, dadr = sc.obj_qadr[o], sc.obj_dadr[o]
+            q[adr : adr + 3] += delta
+            v[dadr : dadr + 6] = 0.0
+        mujoco.mj_kinematics(self.m, self.d)
+
+    def _ctrl_target(self, a: int, xyz, carry: list[int]) -> np.ndarray:
+        # Feed-forward of the known load's sag (m g / kp): the force limit still caps the lift.
+        load = sum(cat.MASS_KG[cat.TYPE_NAMES[int(self.kitchen.entity_type[o])]] for o in carry)
+        return np.array([xyz[0], xyz[1], xyz[2] + load * P.GRAVITY / P.HAND_KP])
+
+    def rest_height(self, a: int) -> float:
+        return min(P.HAND_REST_Z, self.reach[a])
+
+    def _lift_to(self, a: int, z: float, carry: list[int], steps: int) -> float:
+        """Drive the hand's lift actuator to height z; returns the height reached."""
+        sc = self.scene
+        self.d.ctrl[sc.hand_act[a, 2]] = self._ctrl_target(a, (0, 0, z), carry)[2]
+        qz = sc.hand_q[a, 2]
+        self._step(steps, until=lambda: abs(self.d.qpos[qz] - z) < 0.3 * P.REACH_TOL
+                   and abs(self.d.qvel[sc.hand_d[a, 2]]) < 0.05)  # fmt: skip
+        return float(self.d.qpos[qz])
+
+    def _weld(self, a: int, o: int, on: bool) -> None:
+        sc = self.scene
+        eq = sc.weld[a, o]
+        if on:
+            hand = self.d.xpos[sc.hand_body[a]]
+            body = sc.obj_body[o]
+            data = self.m.eq_data[eq]
+            data[:3] = 0.0
+            data[3:6] = self.d.xpos[body] - hand  # the hand does not rotate: world = hand frame
+            data[6:10] = self.d.xquat[body]
+            data[10] = 1.0
+        self.d.eq_active[eq] = 1 if on else 0
+        if not on:  # released: it leaves the hand moving down a little (and so wakes to fall)
+            self.d.qvel[sc.obj_dadr[o] + 2] = -P.RELEASE_SPEED
+
+    def place_base(self, a: int, cell: int, yaw: float, sym: Sym) -> None:
+        sc = self.scene
+        xy = self.kitchen.cell_xy[cell]
+        self.d.qpos[sc.base_q[a]] = [xy[0], xy[1], yaw]
+        self.d.qvel[sc.base_d[a]] = 0.0
+        self._set_hand(a, (xy[0], xy[1], self.hand_pos(a)[2]), self.carried(a, sym))
+
+    # ----------------------------------------------------------------- verbs
+
+    def _reach_to(self, a: int, xyz, carry: list[int]) -> float:
+        """Free-space hand motion (kinematic) towards xyz within the lift joint's range: the range
+        ends at alpha + 0.5 m, so a target above it is not reached. Returns the height reached."""
+        lo, hi = self.m.jnt_range[self.scene.lift_joint[a]]
+        z = float(np.clip(xyz[2], lo, hi))
+        self._set_hand(a, (xyz[0], xyz[1], z), carry)
+        return z
+
+    def pick_up(self, a: int, t: int, sym: Sym, from_other: bool) -> bool:
+        """Reach the object, weld it, lift it; success iff it rose with the hand."""
+        sc, other = self.scene, 1 - a
+        carry_t = [t, *[int(x) for x in np.flatnonzero(sym.parent == t)]]
+        if from_other:  # the holder presents it within the taker's reach
+            h = self.hand_pos(other)
+            self._reach_to(other, (h[0], h[1], min(h[2], self.reach[a] - 0.05)), carry_t)
+        target = rb.object_pos(sc, t)
+        z = self._reach_to(a, target, [])
+        if abs(z - target[2]) > P.REACH_TOL:
+            self._set_hand(a, (*self.base_xy(a), self.rest_height(a)), [])
+            return False
+        self._weld(a, t, True)
+        if from_other:
+            self._weld(other, t, False)
+        z0 = float(target[2])
+        self._lift_to(a, z0 + P.LIFT_HEIGHT, carry_t, P.LIFT_STEPS)
+        rose = float(rb.object_pos(sc, t)[2]) - z0 >= P.LIFT_RISE
+        if not rose:
+            self._weld(a, t, False)
+            if from_other:  # the holder never let go of its weight
+                self._set_hand(other, self.hand_pos(other), [])
+                self._weld(other, t, True)
+            self._set_hand(a, (*self.base_xy(a), self.rest_height(a)), [])
+            self._step(P.SETTLE_STEPS)
+            return False
+        bx, by = self.base_xy(a)
+        self._set_hand(a, (bx, by, self.rest_height(a)), carry_t)
+        if from_other:
+            self._set_hand(other, (*self.base_xy(other), self.rest_height(other)), [])
+        return True
+
+    def put(self, a: int, r: int, k: int, sym: Sym) -> bool:
+        """Carry the held object to spot k of r, release it there, let it settle."""
+        sc = self.scene
+        o = int(sym.held[a])
+        carry = self.carried(a, sym)
+        if r < F:
+            spot = rb.fixture_spot_position(sc, r, k)
+        else:
+            spot = rb.object_spot_positions(sc, r, int(sym.etype[r]))[k]
+        grasp_off = rb.object_pos(sc, o) - self.hand_pos(a)
+        target = spot + [0.0, 0.0, P.PLACE_CLEARANCE] - grasp_off
+        h = self.hand_pos(a)
+        z = self._reach_to(a, (h[0], h[1], target[2]), carry)
+        if abs(z - target[2]) > P.REACH_TOL:
+            bx, by = self.base_xy(a)
+            self._set_hand(a, (bx, by, self.rest_height(a)), carry)
+            return False
+        self._set_hand(a, target, carry)
+        self._weld(a, o, False)
+        self._set_hand(a, self.hand_pos(a) + [0, 0, 0.05], [])
+        self._step(P.SETTLE_STEPS)
+        self._set_hand(a, (*self.base_xy(a), self.rest_height(a)), [])
+        return True
+
+    def push(self, a: int, f: int, verb: int, capability: np.ndarray) -> None:
+        """Push a door/drawer (Open/Close) or a switch (ToggleOn/Off) with capability x max."""
+        sc = self.scene
+        for mw in sc.microwaves:
+            mw.engage_interlock(sc.physics)
+        if verb in (T.OPEN, T.CLOSE):
+            dof = sc.door_d[f]
+            fmax = P.DRAWER_MAX_FORCE if sc.door_kind[f] == 2 else P.DOOR_MAX_TORQUE
+            ability = capability[2] if verb == T.OPEN else capability[3]
+            sign = 1.0 if verb == T.OPEN else -1.0
+        else:
+            dof = sc.switch_d[f]
+            fmax = P.SWITCH_MAX_FORCE
+            ability = capability[4] if verb == T.TOGGLE_ON else capability[5]
+            sign = 1.0 if verb == T.TOGGLE_ON else -1.0
+        if dof < 0:
+            return
+        force = sign * float(ability) * fmax
+        jnt = self.m.dof_jntid[dof]
+        lo, hi = self.m.jnt_range[jnt]
+        qadr = self.m.jnt_qposadr[jnt]
+        end = hi if sign > 0 else lo
+        if dof == sc.door_d[f] and sc.door_kind[f] == 2:
+            self._pull_drawer(dof, qadr, force, end, P.RESISTANCE * fmax)
+        else:
+            self.d.qfrc_applied[dof] = force
+            self._step(P.PUSH_STEPS, until=lambda: abs(self.d.qpos[qadr] - end) < 1e-3 * (hi - lo)
+                       + 1e-4 and abs(self.d.qvel[dof]) < 0.01)  # fmt: skip
+        self.d.qfrc_applied[dof] = 0.0
+        self._step(P.PUSH_SETTLE_STEPS, until=lambda: abs(self.d.qvel[dof]) < 1e-3)
+
+    def _pull_drawer(self, dof: int, qadr: int, force: float, end: float, friction: float) -> None:
+        """Pull (or push) a drawer and let go once its friction will brake it to a stop at the end
+        of its travel, so what lies in it rides along instead of sliding off its spot."""
+        d, m = self.d, self.m
+        body = m.dof_bodyid[dof]
+        brake = friction / (m.body_subtreemass[body] + m.dof_armature[dof])
+        steps = 0
+        while steps < P.DRAWER_PUSH_STEPS:
+            v = float(d.qvel[dof])
+            left = (end - float(d.qpos[qadr])) * np.sign(force)
+            d.qfrc_applied[dof] = force if left > v * v / (2 * brake) + 1e-3 else 0.0
+            mujoco.mj_step(m, d, 2)
+            steps += 2
+            if abs(float(d.qvel[dof])) < 1e-3 and d.qfrc_applied[dof] == 0.0:
+                break
+        self.substeps += steps
+
+    def base_xy(self, a: int) -> tuple[float, float]:
+        q = self.d.qpos[self.scene.base_q[a]]
+        return float(q[0]), float(q[1])
+
+    # ----------------------------------------------------------------- one intentional action
+
+    def act(self, a: int, action: int, capability: np.ndarray, sym: Sym, forbidden: int):
+        """Execute agent a's intentional action. Returns (success, moved object or -1, dest cell,
+        yaw, path length); the caller reads the new symbolic state back from physics."""
+        k = self.kitchen
+        other = 1 - a
+        in_table = 0 <= action < T.N_ACTIONS
+        act_ = action if in_table else 0
+        verb, t = T.decode_action(act_)
+        cur = int(sym.agent_cell[a])
+        if verb == T.WAIT:
+            other_xy = k.cell_xy[sym.agent_cell[other]]
+            yaw = yaw_to(k.cell_xy[cur], other_xy, self.d.qpos[self.scene.base_q[a, 2]])
+            self.place_base(a, cur, yaw, sym)
+            return bool(in_table), -1, cur, yaw, 0
+        etype = int(sym.etype[t])
+        present = etype != 0
+        loc = locate(k, sym, t)
+        dest = cur
+        if present:
+            fixture = t if t < F else loc["root_fixture"]
+            dest = int(k.interaction_cell[min(max(fixture, 0), F - 1)])
+            if loc["root_holder"] == other + 1:
+                dest = int(sym.agent_cell[other])
+            if loc["root_holder"] == a + 1:
+                dest = cur
+        path = int(k.cell_dist[cur, dest])
+        look = loc["pos"] if present else k.cell_xy[sym.agent_cell[other]]
+        yaw = yaw_to(k.cell_xy[dest], look, self.d.qpos[self.scene.base_q[a, 2]])
+        self.place_base(a, dest, yaw, sym)
+        sym.agent_cell = sym.agent_cell.copy()
+        sym.agent_cell[a] = dest
+        if not present:
+            return False, -1, dest, yaw, path
+        hand = int(sym.held[a])
+        empty = hand < 0
+        ok, moved = False, -1
+        if verb == T.PICKUP:
+            from_other = loc["holder"] == other + 1
+            can = (
+                cat.IS_PICKUPABLE[etype] and empty and not loc["enclosed"] and t != forbidden
+                and (from_other or loc["root_holder"] == T.NOBODY)
+            )  # fmt: skip
+            if can:
+                ok = self.pick_up(a, t, sym, from_other)
+                moved = t if ok else -1
+        elif verb == T.PUT:
+            hand_type = int(sym.etype[max(hand, 0)])
+            nests = t >= F and bool(cat.IS_OBJECT_RECEPTACLE[hand_type])
+            openable = bool(cat.IS_OPENABLE[etype])
+            can = (
+                not empty and cat.IS_RECEPTACLE[etype] and t != hand
+                and loc["root_holder"] == T.NOBODY and not loc["enclosed"]
+                and (not openable or bool(sym.is_open[t])) and not nests
+            )  # fmt: skip
+            spot, _ = free_spot(k, sym, t) if can else (-1, 0.0)
+            if spot >= 0:
+                self.put(a, t, spot, sym)
+                after = rb.read_containment(self.scene, sym.etype, rb.read_held(self.scene))[0]
+                ok = int(after[hand]) == t and rb.read_held(self.scene)[a] < 0
+                moved = hand if ok else -1
+        elif verb in (T.OPEN, T.CLOSE, T.TOGGLE_ON, T.TOGGLE_OFF):
+            door = verb in (T.OPEN, T.CLOSE)
+            capable = cat.IS_OPENABLE[etype] if door else cat.IS_TOGGLEABLE[etype]
+            if capable and t < F:
+                before = rb.read_articulation(self.scene)[0 if door else 1][t]
+                self.push(a, t, verb, capability)
+                after = rb.read_articulation(self.scene)[0 if door else 1][t]
+                want = verb in (T.OPEN, T.TOGGLE_ON)
+                ok = bool(before != want and after == want)
+        return bool(ok), moved, dest, yaw, path
+
+
+def reach_of(capability) -> float:
+    return float(capability[0]) + config.REACH_OFFSET

@@ -1,0 +1,139 @@
+"""Read the symbolic state back from physics (SPEC 1, 4).
+
+* held: an agent holds the object its grasp weld is attached to (the weld is active);
+* parent receptacle and spot: containment -- an object whose origin lies within
+  (``SPOT_TOL_XY``, ``SPOT_TOL_Z``) of a placement spot rests in that spot. Spots are read from
+  physics too: fixture spot sites move with their drawer; an object receptacle's spots follow the
+  receptacle body (catalogue offsets in its frame). The nearest spot wins (an apple on a plate on a
+  counter is on the plate);
+* open: a door's hinge angle beyond ``DOOR_OPEN_READ`` or a drawer's slide beyond
+  ``DRAWER_OPEN_READ``; on: the switch latched beyond ``SWITCH_ON_READ``;
+* cooked: a cookable object in a switched-on Microwave or Toaster, or in a Pan/Pot on a lit
+  StoveBurner (the kernel's rule, applied to the read-back containment and switches).
+
+Everything here is numpy on the scene's raw MuJoCo data.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from benchmark import catalogue as cat
+from benchmark.physics import params as P
+from benchmark.physics.arena import KitchenScene
+
+F, N, S = cat.MAX_FIXTURES, cat.N_SLOTS, cat.MAX_SPOTS
+_OBJ_OFF = np.zeros((cat.N_TYPES, S, 3))
+_OBJ_NSPOT = np.zeros(cat.N_TYPES, np.int64)
+for _name, _offs in cat.OBJECT_SPOT_OFFSETS.items():
+    _OBJ_OFF[cat.TYPE_ID[_name], : len(_offs)] = _offs
+    _OBJ_NSPOT[cat.TYPE_ID[_name]] = len(_offs)
+_HEATER = np.zeros(cat.N_TYPES, bool)
+_HEATER[[cat.TYPE_ID["Microwave"], cat.TYPE_ID["Toaster"]]] = True
+_COOKWARE = np.zeros(cat.N_TYPES, bool)
+_COOKWARE[[cat.TYPE_ID["Pan"], cat.TYPE_ID["Pot"]]] = True
+_BURNER = cat.TYPE_ID["StoveBurner"]
+
+
+def object_pos(scene: KitchenScene, slot: int) -> np.ndarray:
+    a = scene.obj_qadr[slot]
+    return scene.data.qpos[a : a + 3].copy()
+
+
+def object_spot_positions(scene: KitchenScene, slot: int, etype: int) -> np.ndarray:
+    """[n_spots, 3] world positions of an object receptacle's spots."""
+    n = _OBJ_NSPOT[etype]
+    body = scene.obj_body[slot]
+    R = scene.data.xmat[body].reshape(3, 3)
+    return scene.data.xpos[body] + _OBJ_OFF[etype, :n] @ R.T
+
+
+def fixture_spot_position(scene: KitchenScene, f: int, k: int) -> np.ndarray:
+    return scene.data.site_xpos[scene.spot_site[f, k]].copy()
+
+
+def read_held(scene: KitchenScene) -> np.ndarray:
+    """int [2]: slot whose grasp weld each agent has active, -1 for an empty hand."""
+    held = np.full(2, -1, np.int64)
+    act = scene.data.eq_active
+    for a in range(2):
+        ids = scene.weld[a, scene.obj_slots]
+        on = np.flatnonzero(act[ids] > 0)
+        if on.size:
+            held[a] = scene.obj_slots[on[0]]
+    return held
+
+
+def read_articulation(scene: KitchenScene) -> tuple[np.ndarray, np.ndarray]:
+    """(is_open [N], is_on [N]) from the joint angles and switch latches."""
+    q = scene.data.qpos
+    is_open = np.zeros(N, bool)
+    is_on = np.zeros(N, bool)
+    door = scene.door_kind > 0
+    thr = np.where(scene.door_kind == 2, P.DRAWER_OPEN_READ, P.DOOR_OPEN_READ)
+    is_open[:F][door] = q[scene.door_q[door]] > thr[door]
+    sw = scene.switch_q >= 0
+    is_on[:F][sw] = q[scene.switch_q[sw]] > P.SWITCH_ON_READ
+    return is_open, is_on
+
+
+def read_containment(
+    scene: KitchenScene, entity_type: np.ndarray, held: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(parent [N], spot [N]) of every object from where it physically is."""
+    d = scene.data
+    parent = np.full(N, -1, np.int64)
+    spot = np.full(N, -1, np.int64)
+    owners, ks, pts = [], [], []
+    valid = scene.spot_site >= 0
+    ff, kk = np.nonzero(valid)
+    owners.append(ff)
+    ks.append(kk)
+    pts.append(d.site_xpos[scene.spot_site[ff, kk]])
+    for slot in scene.obj_slots:
+        et = int(entity_type[slot])
+        n = _OBJ_NSPOT[et]
+        if n:
+            owners.append(np.full(n, slot))
+            ks.append(np.arange(n))
+            pts.append(object_spot_positions(scene, slot, et))
+    owner, kidx, pos = np.concatenate(owners), np.concatenate(ks), np.concatenate(pts)
+    objs = np.array([s for s in scene.obj_slots if s not in held], np.int64)
+    if objs.size == 0:
+        return parent, spot
+    opos = d.qpos[scene.obj_qadr[objs][:, None] + np.arange(3)[None, :]]
+    diff = opos[:, None, :] - pos[None, :, :]
+    dxy = np.sqrt((diff[..., :2] ** 2).sum(-1))
+    dz = np.abs(diff[..., 2])
+    ok = (dxy < P.SPOT_TOL_XY) & (dz < P.SPOT_TOL_Z) & (owner[None, :] != objs[:, None])
+    dist = np.where(ok, np.sqrt(dxy**2 + dz**2), np.inf)
+    best = np.argmin(dist, axis=1)
+    found = np.isfinite(dist[np.arange(len(objs)), best])
+    parent[objs[found]] = owner[best[found]]
+    spot[objs[found]] = kidx[best[found]]
+    return parent, spot
+
+
+def cook(entity_type: np.ndarray, parent: np.ndarray, is_on: np.ndarray, cooked: np.ndarray):
+    """The cooking rule on read-back containment and switches (same rule as the kernel)."""
+    p1 = np.maximum(parent, 0)
+    has_p1 = parent >= 0
+    in_heater = has_p1 & _HEATER[entity_type[p1]] & is_on[p1]
+    p2 = np.maximum(parent[p1], 0)
+    on_burner = (
+        has_p1 & _COOKWARE[entity_type[p1]] & (parent[p1] >= 0)
+        & (entity_type[p2] == _BURNER) & is_on[p2]
+    )  # fmt: skip
+    return cooked | (cat.IS_COOKABLE[entity_type] & (in_heater | on_burner))
+
+
+def read_symbolic(scene: KitchenScene, entity_type: np.ndarray) -> dict[str, np.ndarray]:
+    """parent, spot, holder, held, is_open, is_on read from the physics state."""
+    held = read_held(scene)
+    parent, spot = read_containment(scene, entity_type, held)
+    holder = np.zeros(N, np.int64)
+    for a in range(2):
+        if held[a] >= 0:
+            holder[held[a]] = a + 1
+    is_open, is_on = read_articulation(scene)
+    return dict(parent=parent, spot=spot, holder=holder, held=held, is_open=is_open, is_on=is_on)
