@@ -13,7 +13,8 @@ agent's last seen cell and held object.
   starts on only with probability 0.25), nothing is cooked;
 * an object whose place is unknown (never seen, or last seen in the main agent's hand while it is
   out of sight and now empty-handed) is assumed on the first free spot of a CounterTop (an open,
-  reachable surface: an optimistic "it is somewhere in reach" prior);
+  reachable surface: an optimistic "it is somewhere in reach" prior), then of the DiningTable, then
+  of any other fixture, in slot order;
 * the main agent, never seen, is assumed empty-handed at the helper's cell.
 
 Stale memories that contradict newer ones (two objects remembered on the same spot) keep the more
@@ -44,6 +45,11 @@ class BeliefState:
         self.spot_pos = np.asarray(kitchen.spot_pos, np.float32)
         self.n_spots = np.asarray(kitchen.n_spots, np.int32)
         self.cell_xy = np.asarray(kitchen.cell_xy, np.float32)
+        # Where objects of unknown place are assumed: CounterTops, then the DiningTable, then any
+        # other fixture with spots (in slot order).
+        fixtures = [f for f in range(F) if self.etype[f] != 0 and self.n_spots[f] > 0]
+        rank = {_COUNTER: 0, cat.TYPE_ID["DiningTable"]: 1}
+        self._fallback = sorted(fixtures, key=lambda f: (rank.get(int(self.etype[f]), 2), f))
         self.reset()
 
     def reset(self) -> None:
@@ -156,9 +162,8 @@ class BeliefState:
                     continue
             parent[e], spot[e] = p, k
             used.add((p, k))
-        counters = [f for f in range(F) if self.etype[f] == _COUNTER]
         for e in pending:
-            for f in counters:
+            for f in self._fallback:
                 k = self._free_spot(f, used)
                 if k >= 0:
                     parent[e], spot[e] = f, k
