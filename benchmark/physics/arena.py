@@ -25,6 +25,7 @@ from benchmark.physics import entities as E
 from benchmark.physics import params as P
 
 F, N, S = cat.MAX_FIXTURES, cat.N_SLOTS, cat.MAX_SPOTS
+WALL_GROUP = 1  # room walls: hidden in overview renders
 AGENT_RGBA = ((0.8, 0.3, 0.3, 1.0), (0.2, 0.4, 0.85, 1.0))  # main, helper
 
 
@@ -100,7 +101,7 @@ class KitchenArena(composer.Arena):
             "wall_east": ((sx + t, sy / 2, h), (t, sy / 2, h)),
         }
         for name, (pos, half) in walls.items():
-            wb.add("geom", name=name, type="box", pos=E._r(pos), size=E._r(half),
+            wb.add("geom", name=name, type="box", pos=E._r(pos), size=E._r(half), group=WALL_GROUP,
                    rgba=mb.RGBA["wall"], **E._static({}))  # fmt: skip
         for k, box in enumerate(layout.structure):
             wb.add("geom", name=f"structure_{k}", type="box", pos=E._r(box.center),

@@ -129,7 +129,7 @@ class PhysicsEnv:
         ep = _prepare(episode)
         epn = _np_tree(ep)
         scene, planner = self.scene(int(epn.kitchen_id))
-        self._place(scene, planner, epn)
+        place_episode(scene, planner, epn)
         sym = rb.read_symbolic(scene, epn.entity_type)
         zeros2 = np.zeros(2, np.int32)
         w = World(
@@ -217,44 +217,6 @@ class PhysicsEnv:
         )  # fmt: skip
         return w, ok, (moved if ok else -1)
 
-    def _place(self, scene: KitchenScene, planner: Planner, epn) -> None:
-        """Physics at the start of an episode: objects on their spots, doors and switches as
-        sampled, agents on their cells, capabilities as actuator limits; then settle."""
-        m, d = scene.model, scene.data
-        mujoco.mj_resetData(m, d)
-        arena, phys = scene.arena, scene.physics
-        arena.agents[0].set_capability(phys, epn.capability)
-        arena.agents[1].set_capability(phys, HELPER_CAPABILITY)
-        planner.reach = np.array([epn.capability[0], HELPER_CAPABILITY[0]]) + P.REACH_OFFSET
-        for f in range(F):
-            if scene.door_q[f] >= 0 and epn.init_open[f]:
-                d.qpos[scene.door_q[f]] = m.jnt_range[m.dof_jntid[scene.door_d[f]], 1]
-            if scene.switch_q[f] >= 0 and epn.init_on[f]:
-                d.qpos[scene.switch_q[f]] = P.SWITCH_TRAVEL
-        mujoco.mj_kinematics(m, d)
-        order = sorted(scene.obj_slots, key=lambda s: epn.init_parent[s] >= F)  # fixtures first
-        for slot in order:
-            p, k = int(epn.init_parent[slot]), int(epn.init_spot[slot])
-            if p < 0:
-                continue
-            if p < F:
-                pos = rb.fixture_spot_position(scene, p, k)
-            else:
-                mujoco.mj_kinematics(m, d)
-                pos = rb.object_spot_positions(scene, p, int(epn.entity_type[p]))[k]
-            a = scene.obj_qadr[slot]
-            d.qpos[a : a + 3] = pos + [0.0, 0.0, 0.002]
-            d.qpos[a + 3 : a + 7] = [1.0, 0.0, 0.0, 0.0]
-        sym = Sym(epn.entity_type, epn.init_parent, epn.init_spot, np.zeros(N, np.int64),
-                  np.full(2, -1), epn.init_open, epn.init_on, epn.agent_cell)  # fmt: skip
-        for a in range(2):
-            xy = scene.kitchen.cell_xy[epn.agent_cell[a]]
-            d.qpos[scene.base_q[a]] = [xy[0], xy[1], float(epn.agent_yaw[a])]
-            planner._set_hand(a, (xy[0], xy[1], planner.rest_height(a)), [])
-        mujoco.mj_forward(m, d)
-        planner._step(P.RESET_SETTLE_STEPS)
-        del sym
-
     def _snapshot(self, scene: KitchenScene) -> np.ndarray:
         m, d = scene.model, scene.data
         state = np.empty(mujoco.mj_stateSize(m, _STATE_SPEC))
@@ -297,6 +259,45 @@ class PhysicsEnv:
             world=w, episode=ep, obs=obs, reward=np.asarray(reward, np.float32),
             terminated=np.asarray(terminated), truncated=np.asarray(truncated), info=info,
         )  # fmt: skip
+
+
+def place_episode(scene: KitchenScene, planner: Planner, epn) -> None:
+    """Physics at the start of an episode: objects on their spots, doors and switches as
+    sampled, agents on their cells, capabilities as actuator limits; then settle."""
+    m, d = scene.model, scene.data
+    mujoco.mj_resetData(m, d)
+    arena, phys = scene.arena, scene.physics
+    arena.agents[0].set_capability(phys, epn.capability)
+    arena.agents[1].set_capability(phys, HELPER_CAPABILITY)
+    planner.reach = np.array([epn.capability[0], HELPER_CAPABILITY[0]]) + P.REACH_OFFSET
+    for f in range(F):
+        if scene.door_q[f] >= 0 and epn.init_open[f]:
+            d.qpos[scene.door_q[f]] = m.jnt_range[m.dof_jntid[scene.door_d[f]], 1]
+        if scene.switch_q[f] >= 0 and epn.init_on[f]:
+            d.qpos[scene.switch_q[f]] = P.SWITCH_TRAVEL
+    mujoco.mj_kinematics(m, d)
+    order = sorted(scene.obj_slots, key=lambda s: epn.init_parent[s] >= F)  # fixtures first
+    for slot in order:
+        p, k = int(epn.init_parent[slot]), int(epn.init_spot[slot])
+        if p < 0:
+            continue
+        if p < F:
+            pos = rb.fixture_spot_position(scene, p, k)
+        else:
+            mujoco.mj_kinematics(m, d)
+            pos = rb.object_spot_positions(scene, p, int(epn.entity_type[p]))[k]
+        a = scene.obj_qadr[slot]
+        d.qpos[a : a + 3] = pos + [0.0, 0.0, 0.002]
+        d.qpos[a + 3 : a + 7] = [1.0, 0.0, 0.0, 0.0]
+    sym = Sym(epn.entity_type, epn.init_parent, epn.init_spot, np.zeros(N, np.int64),
+              np.full(2, -1), epn.init_open, epn.init_on, epn.agent_cell)  # fmt: skip
+    for a in range(2):
+        xy = scene.kitchen.cell_xy[epn.agent_cell[a]]
+        d.qpos[scene.base_q[a]] = [xy[0], xy[1], float(epn.agent_yaw[a])]
+        planner._set_hand(a, (xy[0], xy[1], planner.rest_height(a)), [])
+    mujoco.mj_forward(m, d)
+    planner._step(P.RESET_SETTLE_STEPS)
+    del sym
 
 
 def _set(x: np.ndarray, i: int, v) -> np.ndarray:
