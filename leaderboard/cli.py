@@ -14,6 +14,7 @@ episode, and `--resume` continues.
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Annotated
@@ -36,12 +37,13 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console()
+# Tables are wide: when the output is not a terminal (a pipe, a file, CI logs) don't squeeze them to 80.
+console = Console(width=None if sys.stdout.isatty() else 160)
 err = Console(stderr=True)
 
 
 def fail(message: str) -> None:
-    err.print(f"[bold red]error:[/] {message}", highlight=False, markup=False)
+    err.print(f"error: {message}", style="bold red", highlight=False, markup=False, soft_wrap=True)
     raise typer.Exit(2)
 
 
@@ -359,6 +361,9 @@ def show(
         str | None, typer.Option(help="metrics of one task only, e.g. MakeCoffee")
     ] = None,
     all_: Annotated[bool, typer.Option("--all", help="also list unfinished submissions")] = False,
+    details: Annotated[
+        bool, typer.Option(help="also author, 95% intervals, code hash, date")
+    ] = False,
     db: DbOpt = None,
 ) -> None:
     """Print the ranked table of each evaluation set (oracle rows are shown, not ranked)."""
@@ -377,10 +382,11 @@ def show(
         console.print(f"no complete submissions in {store.path}")
     for g in gs:
         table = Table(title=g.title + (f" · task {task}" if task else ""), title_justify="left")
-        for col in ("#", "name", "author", *METRICS, "failed", "code", "date", "id"):
-            table.add_column(
-                col, justify="left" if col in ("name", "author", "code", "date") else "right"
-            )
+        cols = ["#", "name", *(["author"] if details else []), *METRICS, "failed", "id"]
+        cols += ["code", "date"] if details else []
+        for col in cols:
+            table.add_column(col, justify="left" if col in ("name", "author", "code", "date") else "right",
+                             no_wrap=True)  # fmt: skip
         for r in g.rows:
             s = r["summary"]
             cells = []
@@ -390,7 +396,8 @@ def show(
                 else:
                     ci = s[m]["ci95"]
                     cells.append(
-                        _fmt(m, s[m]["mean"]) + (f" ±{_fmt(m, ci)}" if ci is not None else "")
+                        _fmt(m, s[m]["mean"])
+                        + (f" ±{_fmt(m, ci)}" if details and ci is not None else "")
                     )
             label = (
                 r["name"]
@@ -398,9 +405,11 @@ def show(
                 + (" (ref)" if r["reference"] and not r["oracle"] else "")
             )
             style = "italic magenta" if r["oracle"] else None
-            table.add_row("—" if r["rank"] is None else str(r["rank"]), label, r["author"] or "",
-                          *cells, str(r.get("n_failed") or 0), r["code_hash"][:10],
-                          (r["finished_at"] or "")[:10], str(r["id"]), style=style)  # fmt: skip
+            row = ["—" if r["rank"] is None else str(r["rank"]), label]
+            row += [r["author"] or ""] if details else []
+            row += [*cells, str(r.get("n_failed") or 0), str(r["id"])]
+            row += [r["code_hash"][:10], (r["finished_at"] or "")[:10]] if details else []
+            table.add_row(*row, style=style)
         console.print(table)
     if all_:
         running = [r for r in rows if r["status"] != "complete"]

@@ -187,12 +187,20 @@ def run_entry(runner: Any, agent: Any, entry: dict[str, Any]) -> dict[str, Any]:
     return record
 
 
+_ENVS: dict[tuple[str, tuple[int, ...]], Any] = {}
+
+
 def _runner(sub: Submission, backend: str, kitchens: list[int], agent: Any):
     from benchmark.runner import EpisodeRunner
 
     if sub.oracle:  # built-in oracle reference: in-process, gets HiddenInfo as under benchmark run
-        return EpisodeRunner(sub.entry, backend, kitchens, agent_kwargs=sub.args)
-    return EpisodeRunner(sub.spec, backend, kitchens, agent=agent)
+        runner = EpisodeRunner(sub.entry, backend, kitchens, agent_kwargs=sub.args)
+    else:
+        runner = EpisodeRunner(sub.spec, backend, kitchens, agent=agent)
+    # One backend env per (backend, kitchens) in this process: its compiled step is reused by every
+    # evaluation (e.g. all of submit-baselines) instead of being traced again.
+    runner.env = _ENVS.setdefault((backend, tuple(kitchens)), runner.env)
+    return runner
 
 
 def check_backend(backend: str) -> None:
