@@ -1,4 +1,4 @@
-"""`make_env`: one Smart Help episode as a `dm_env.Environment` (the kernel backend wrapped).
+"""`make_env`: one Smart Help episode as a `dm_env.Environment` (the kernel or physics backend).
 
 The observation is the helper observation of SPEC 6 as a flat dict of numpy arrays (nested agent rows
 become keys like ``"main.position"``), the action is an index into the intentional action table.
@@ -19,7 +19,17 @@ from benchmark.world import types as T
 from benchmark.world.episodes import Episode, make_episode
 from benchmark.world.public import EpisodeInfo, HiddenInfo, to_numpy
 
-BACKENDS = ("kernel",)
+BACKENDS = ("kernel", "physics")
+
+
+def _backend_env(backend: str, kitchen_id: int, lambda_e: float):
+    if backend == "physics":
+        from benchmark.physics.env import PhysicsEnv
+
+        return PhysicsEnv([kitchen_id], lambda_e=lambda_e)
+    from benchmark.world.env import SmartHelpEnv
+
+    return SmartHelpEnv([kitchen_id], lambda_e=lambda_e)
 
 
 def flatten_observation(obs: Any) -> dict[str, np.ndarray]:
@@ -38,12 +48,11 @@ class SmartHelpDmEnv(dm_env.Environment):
     """A dm_env over one fixed episode; `reset()` restarts it."""
 
     def __init__(self, episode: Episode, backend: str = "kernel", lambda_e: float = 1.0):
-        from benchmark.world.env import SmartHelpEnv
-
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
         self.episode = episode
-        self._env = SmartHelpEnv([episode.kitchen_id], lambda_e=lambda_e)
+        self.backend = backend
+        self._env = _backend_env(backend, episode.kitchen_id, lambda_e)
         self._arrays = self._env.episode(episode)
         self.kitchen = self._env.kitchen(episode.kitchen_id)
         self.episode_info = EpisodeInfo.from_kitchen(self.kitchen)
@@ -61,7 +70,7 @@ class SmartHelpDmEnv(dm_env.Environment):
 
     @property
     def state(self):
-        """The full kernel state (hidden information: oracle agents and debugging only)."""
+        """The full state (hidden information: oracle agents and debugging only)."""
         return self._state
 
     def reset(self) -> dm_env.TimeStep:

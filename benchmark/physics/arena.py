@@ -144,7 +144,12 @@ class KitchenScene:
 def build_scene(kitchen: Kitchen, layout=None) -> KitchenScene:
     """Build and compile the physical scene of a kitchen."""
     arena = KitchenArena(kitchen, layout)
-    physics = mjcf.Physics.from_mjcf_model(arena.mjcf_model)
+    return scene_from_physics(arena, mjcf.Physics.from_mjcf_model(arena.mjcf_model))
+
+
+def scene_from_physics(arena: KitchenArena, physics: mjcf.Physics) -> KitchenScene:
+    """The scene of an arena compiled into `physics` (e.g. by `composer.Environment`)."""
+    kitchen = arena.kitchen
     model, data = physics.model.ptr, physics.data.ptr
     bind = physics.bind
     obj_qadr = np.full(N, -1, np.int64)
