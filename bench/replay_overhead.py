@@ -1,0 +1,97 @@
+"""Cost of recording every episode with rerun (`--record DIR --record-episodes all`) on the kernel.
+
+    python bench/replay_overhead.py [--agent oracle_necessary] [--episodes 60] [--repeats 3]
+
+Runs `benchmark.runner.evaluate` on the first `--episodes` protocol episodes (seed 0, all test
+kitchens; in manifest order) with and without recording, alternating the two `--repeats` times in
+the same process after one warm-up of each (JAX compilation, kitchen geometry), and reports the
+ratio of the best times: recorded / plain (the issue asks for at most 1.5). The recorded run writes
+one .rrd per episode into a temporary directory (its total size is reported too). Each timed
+`evaluate` is a whole run as `benchmark run` does it: the manifest check, building the
+environment, then the episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
+
+from bench.common import emit  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--agent", default="oracle_necessary")
+    ap.add_argument("--episodes", type=int, default=60)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+
+    from benchmark import manifest as mf
+    from benchmark.jaxcache import enable_compilation_cache
+    from benchmark.runner import RecordOptions, evaluate
+
+    enable_compilation_cache()
+    entries = mf.select(mf.load_manifest(), 1)[: args.episodes]
+    kitchens = sorted({e["kitchen"] for e in entries})
+    with tempfile.TemporaryDirectory() as tmp:
+
+        def run(record: bool, tag: str) -> float:
+            out = Path(tmp) / tag
+            rec = RecordOptions(str(out / "rrd"), "all") if record else None
+            t0 = time.perf_counter()
+            result = evaluate(args.agent, seeds=1, kitchens=kitchens, manifest=man_path, record=rec)
+            dt = time.perf_counter() - t0
+            assert len(result.records) == len(entries), len(result.records)
+            if record:
+                files = list((out / "rrd").glob("*.rrd"))
+                assert len(files) == len(entries), (len(files), len(entries))
+                sizes.append(sum(f.stat().st_size for f in files))
+            return dt
+
+        # A manifest holding exactly the chosen episodes, so `evaluate` runs just those.
+        import json
+
+        man = mf.load_manifest()
+        small = {k: v for k, v in man.items() if k not in ("hash", "path")}
+        small["episodes"] = entries
+        small["kitchen_digests"] = {str(k): man["kitchen_digests"][str(k)] for k in kitchens}
+        man_path = Path(tmp) / "manifest.json"
+        man_path.write_text(json.dumps(small))
+
+        sizes: list[int] = []
+        run(False, "warm_plain")
+        run(True, "warm_rec")
+        plain, recorded = [], []
+        for i in range(args.repeats):
+            plain.append(run(False, f"plain{i}"))
+            recorded.append(run(True, f"rec{i}"))
+            print(f"repeat {i}: plain {plain[-1]:.2f} s, recorded {recorded[-1]:.2f} s", flush=True)
+    base, value = min(plain), min(recorded)
+    n = len(entries)
+    print(
+        f"{n} episodes of {args.agent}: plain {base:.2f} s ({1e3 * base / n:.1f} ms/episode), "
+        f"recorded {value:.2f} s ({1e3 * value / n:.1f} ms/episode), "
+        f"{sizes[-1] / n / 1024:.0f} KiB per .rrd"
+    )
+    emit(
+        f"replay_overhead_{args.agent}",
+        "run time with every episode recorded",
+        value,
+        "s",
+        base,
+        agent=args.agent,
+        episodes=n,
+        repeats=args.repeats,
+        plain_s=plain,
+        recorded_s=recorded,
+        kib_per_episode=round(sizes[-1] / n / 1024, 1),
+    )
+
+
+if __name__ == "__main__":
+    main()

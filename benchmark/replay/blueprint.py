@@ -1,0 +1,114 @@
+"""The default viewer layout of an episode recording (a rerun blueprint).
+
+    +------------------------------+----------------------------+
+    |                              | state timeline: goals,     |
+    |  3D kitchen (`world`)        | doors/switches, held items,|
+    |                              | true vs believed goal      |
+    |                              +----------------------------+
+    |                              | plots: metrics | beliefs   |
+    +--------------+---------------+----------------------------+
+    | action & goal log (`log`)    | goal list | episode        |
+    +------------------------------+----------------------------+
+
+Every entity path the recorder writes is listed here as a constant so that the recorder, the
+blueprint, the tests and docs/replay.md agree.
+"""
+
+from __future__ import annotations
+
+import functools
+import tempfile
+from pathlib import Path
+from typing import Any
+
+# Entity paths.
+WORLD = "world"
+KITCHEN = "world/kitchen"  # static: MJCF geometry (Boxes3D, labels = owners), names and spots
+FIXTURES = "world/kitchen/fixtures"  # door/drawer panels (Boxes3D) and switch lights (Points3D)
+OBJECTS = "world/objects"  # every object as a labelled point, per step
+AGENTS = "world/agents"  # bodies (Capsules3D), facing (Arrows3D), helper's view fan and the
+# cells each agent walked in the step (LineStrips3D, coloured by agent)
+SIGHT = "world/helper_view"  # lines from the helper's eye to every entity it sees, per step
+LANES = "timeline"  # StateChange lanes: goal/true, goal/believed, fixtures/<name>/{door,power}
+LOG = "log"  # TextLog: both agents' actions, goal events, the episode's start and end
+METRICS = "metrics"  # Scalars: reward, return, goal counts
+BELIEFS = "beliefs"  # the agent's beliefs() over time: series, p(true)
+BELIEF_BARS = "beliefs_now"  # the agent's beliefs() at the current step, as bar charts
+TRUTH = "truth"  # the hidden truth next to the beliefs (capability vector)
+GOALS_DOC = "goals"  # TextDocument: the goal list with progress
+EPISODE_DOC = "episode"  # TextDocument: the episode and, at the end, its record
+PHYSICS = "world/physics"  # body poses on the `time` timeline (physics backends)
+
+STEP = "step"  # one intentional step of both agents
+TIME = "time"  # seconds of simulated time (physics substeps)
+
+
+def default_blueprint() -> Any:
+    """The blueprint written into every recording (see the module docstring)."""
+    import rerun.blueprint as rrb
+
+    kitchen = rrb.Spatial3DView(
+        origin=WORLD,
+        name="kitchen",
+        background=[32, 34, 38],
+        line_grid=rrb.LineGrid3D(visible=False),
+    )
+    lanes = rrb.StateTimelineView(origin=LANES, name="state timeline")
+    plots = rrb.Tabs(
+        rrb.TimeSeriesView(origin=METRICS, name="reward & goals"),
+        rrb.Vertical(
+            rrb.BarChartView(origin=BELIEF_BARS, name="beliefs now"),
+            rrb.TimeSeriesView(origin=BELIEFS, name="beliefs over time"),
+            rrb.BarChartView(origin=TRUTH, name="true capability"),
+            name="beliefs",
+        ),
+    )
+    log = rrb.TextLogView(origin=LOG, name="actions & goal events")
+    docs = rrb.Tabs(
+        rrb.TextDocumentView(origin=GOALS_DOC, name="goal list"),
+        rrb.TextDocumentView(origin=EPISODE_DOC, name="episode"),
+    )
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(kitchen, rrb.Vertical(lanes, plots), column_shares=[3, 2]),
+            rrb.Horizontal(log, docs, column_shares=[3, 2]),
+            row_shares=[3, 1],
+        ),
+        rrb.TimePanel(state="expanded"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+@functools.cache
+def _blueprint_chunks(application_id: str) -> list:
+    """The default blueprint as rerun chunks, built once per process (it costs milliseconds to
+    build, which is a large share of a short kernel episode)."""
+    from rerun.chunk import RrdReader
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "default.rbl"
+        default_blueprint().save(application_id, path)
+        reader = RrdReader(path)
+        return reader.stream(store=reader.blueprints()[0]).to_chunks()
+
+
+def cached_blueprint_storage(application_id: str) -> Any:
+    """A fresh in-memory blueprint store holding the default blueprint, for `rr.save`'s
+    `default_blueprint` (None if this rerun version lacks the pieces; callers then pass the
+    blueprint itself)."""
+    try:
+        import rerun as rr
+        import rerun_bindings
+
+        stream = rr.RecordingStream._from_native(
+            rerun_bindings.new_blueprint(
+                application_id=application_id, make_default=False, make_thread_default=False,
+                default_enabled=True,
+            )
+        )  # fmt: skip
+        rr.send_chunks(_blueprint_chunks(application_id), recording=stream)
+        return stream.memory_recording().storage
+    except Exception:
+        return None

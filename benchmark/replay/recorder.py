@@ -1,0 +1,886 @@
+"""Record one episode into a rerun `.rrd` file as it runs (the runner's `--record` hook).
+
+`open_recorder(out_dir, entry, episode, kitchen, agent_spec)` returns an `EpisodeRecorder` whose
+`on_reset(state, agent)`, `on_step(prev_state, helper_action, state, agent)` and `close(record)`
+the runner calls. The recording streams to its file through rerun's file sink (`rr.save`) from the
+start: the static scene is written at once, and the per-step data is sent with columnar
+`send_columns` every `flush_every` steps (default 10) and at the end, so a crash keeps everything
+but the last few steps. `close` writes the footer (`rerun rrd verify` passes); a file cut short by
+a crash still reads with `rerun rrd verify --check-footers false`.
+
+Logging is batched because each rerun call and each entity has a fixed cost that would dominate the
+kernel's millisecond steps: a handful of entities hold many instances each (all fixture boxes in one
+batch, all objects in one point batch, both agents in one capsule batch), and rows are buffered per
+entity and sent as columns. The entity paths are in `benchmark.replay.blueprint`; what is logged:
+
+* static: the kitchen's MJCF geometry, placement spots, fixture names, switch lights, the episode
+  description and the true capability vector;
+* per step (timeline `step`; 0 = after reset, k = after the k-th step): object positions (carried
+  ones in the carrier's hand), agent bodies, facing arrows and the helper's view fan, the cells each
+  agent walked, sight lines from the helper's eye to every entity it sees, door panels (swung or
+  slid open) and switch colours when they change, the text log of both agents' actions (target,
+  success, walked cells, held object) and goal events (achieved, credited to whom, necessary or not,
+  the helper's reward for it, fall-backs, cooking, the end), state lanes (the true current goal,
+  held objects, doors and switches), the goal list with progress, reward / return / goal counts,
+  and the agent's `beliefs()` when it exposes them (bar charts, series, argmax lane next to the
+  truth, probability of the truth).
+
+A recorder never raises into the episode: a failure is printed once and recording of that episode
+stops (the episode's result is unaffected).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import re
+import sys
+import uuid
+import weakref
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmark import catalogue as cat
+from benchmark import config
+from benchmark.kitchens.kitchen import EYE_HEIGHT
+from benchmark.replay import blueprint as bp
+from benchmark.replay import geometry as geo
+from benchmark.world import types as T
+
+APP_ID = "smart-help-bench"
+F, N, G = cat.MAX_FIXTURES, cat.N_SLOTS, config.MAX_GOALS
+AGENTS = ("main", "helper")
+AGENT_COLORS = {"main": (70, 130, 230, 255), "helper": (245, 150, 40, 255)}
+CREDIT_NAMES = {T.NOBODY: "nobody", T.MAIN: "main", T.HELPER: "helper"}
+HAND_REACH = 0.25  # carried objects are drawn this far in front of the carrier (m)
+FLUSH_EVERY = 10  # steps between columnar sends of the buffered rows
+# Write the blueprint into every .rrd (self-contained files, a few ms per episode) rather than once
+# per directory as `BLUEPRINT_FILE` (which `benchmark replay` and `rerun DIR/*.rrd DIR/*.rbl` load).
+EMBED_BLUEPRINT = False
+BLUEPRINT_FILE = "smart-help-bench.rbl"
+BODY_RADIUS, BODY_LENGTH = 0.16, 1.1  # agent capsules (m)
+METRIC_NAMES = (
+    "step reward", "return", "goals achieved", "goals by helper", "goals by helper (necessary)",
+    "goals by main", "failed helper actions",
+)  # fmt: skip
+LANE_COLORS = {
+    "open": (80, 200, 120, 255), "closed": (120, 120, 120, 255),
+    "on": (250, 200, 40, 255), "off": (90, 90, 90, 255), "empty": (60, 60, 60, 255),
+}  # fmt: skip
+SIGHT_COLOR = (255, 220, 120, 140)
+FOV_COLOR = (245, 150, 40, 110)
+_OBJECT_PALETTE = np.array(
+    [[230, 25, 75], [60, 180, 75], [255, 225, 25], [67, 99, 216], [245, 130, 49], [145, 30, 180],
+     [70, 240, 240], [240, 50, 230], [188, 246, 12], [250, 190, 190], [0, 128, 128],
+     [230, 190, 255], [154, 99, 36], [255, 250, 200], [128, 0, 0], [170, 255, 195],
+     [128, 128, 0], [255, 216, 177]], np.uint8,
+)  # fmt: skip
+
+
+def episode_filename(entry: dict[str, Any]) -> str:
+    """`k20_MakeBreakfast_height_s0_i12.rrd`: kitchen, task, capability, seed, manifest index."""
+    return (
+        f"k{entry['kitchen']}_{entry['task']}_{entry['capability_type']}_s{entry['seed']}"
+        f"_i{entry['index']}.rrd"
+    )
+
+
+def open_recorder(
+    out_dir: str | Path, entry: dict[str, Any], episode: Any, kitchen: Any, agent_spec: str
+) -> EpisodeRecorder:
+    """A recorder writing `out_dir/<episode_filename(entry)>` (the directory is created)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    finish_pending()  # the previous episode's file
+    if not EMBED_BLUEPRINT and not (out / BLUEPRINT_FILE).exists():
+        write_blueprint_file(out / BLUEPRINT_FILE)
+    return EpisodeRecorder(out / episode_filename(entry), entry, episode, kitchen, agent_spec)
+
+
+def write_blueprint_file(path: str | Path) -> Path:
+    """Write the default blueprint as a `.rbl` file (atomically: workers may race for it)."""
+    import os
+
+    import rerun.blueprint  # noqa: F401  (Blueprint.save)
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    bp.default_blueprint().save(APP_ID, str(tmp))
+    os.replace(tmp, path)
+    return path
+
+
+def entity_part(name: str) -> str:
+    """An entity-path part from a free-form name (goal strings have parentheses and commas)."""
+    return re.sub(r"[^A-Za-z0-9_]+", "_", name).strip("_") or "_"
+
+
+# ----------------------------------------------------------------------------- state snapshots
+
+
+class Snapshot:
+    """The numpy view of a kernel `State` that the recorder needs (one device transfer)."""
+
+    __slots__ = (
+        "parent", "spot", "holder", "is_open", "is_on", "is_cooked", "agent_cell", "held",
+        "last_action", "last_success", "last_path", "pointer", "credit", "paid", "step", "done",
+        "visible", "main_action", "main_success", "helper_success", "terminated", "truncated",
+        "agent_yaw", "reward",
+    )  # fmt: skip
+    _INT_FIELDS = (
+        ("parent", N), ("spot", N), ("holder", N), ("is_open", N), ("is_on", N),
+        ("is_cooked", N), ("agent_cell", 2), ("held", 2), ("last_action", 2),
+        ("last_success", 2), ("last_path", 2), ("pointer", 0), ("credit", G), ("paid", G),
+        ("step", 0), ("done", 0), ("visible", N), ("main_action", 0), ("main_success", 0),
+        ("helper_success", 0), ("terminated", 0), ("truncated", 0),
+    )  # fmt: skip
+    _BOOL = {"is_open", "is_on", "is_cooked", "last_success", "paid", "done", "visible",
+             "main_success", "helper_success", "terminated", "truncated"}  # fmt: skip
+
+    @classmethod
+    def of(cls, state: Any) -> Snapshot:
+        try:
+            ints, floats = (np.asarray(x) for x in _packer()(_pack_input(state)))
+        except Exception:  # a backend whose state does not fit the packer: field by field
+            return cls._slow(state)
+        s = cls.__new__(cls)
+        i = 0
+        for name, n in cls._INT_FIELDS:
+            v = ints[i : i + max(n, 1)]
+            i += max(n, 1)
+            if name in cls._BOOL:
+                v = v.astype(bool)
+            setattr(s, name, v if n else v[0])
+        s.agent_yaw, s.reward = floats[:2], float(floats[2])
+        return s
+
+    @classmethod
+    def _slow(cls, state: Any) -> Snapshot:
+        from benchmark.world.public import to_numpy
+
+        w, info = to_numpy(state.world), to_numpy(state.info)
+        s = cls.__new__(cls)
+        for name in ("parent", "spot", "holder", "is_open", "is_on", "is_cooked", "agent_cell",
+                     "held", "last_action", "last_success", "last_path", "credit", "paid"):  # fmt: skip
+            setattr(s, name, np.asarray(getattr(w, name)))
+        s.pointer, s.step, s.done = int(w.pointer), int(w.step), bool(w.done)
+        s.visible = np.asarray(to_numpy(state.obs.visible), bool)
+        s.main_action, s.main_success = int(info["main_action"]), bool(info["main_success"])
+        s.helper_success = bool(info["helper_success"])
+        s.terminated, s.truncated = bool(state.terminated), bool(state.truncated)
+        s.agent_yaw, s.reward = np.asarray(w.agent_yaw, np.float32), float(state.reward)
+        return s
+
+
+def _pack_input(state: Any) -> tuple:
+    info = state.info
+    return (
+        state.world, state.obs.visible, info["main_action"], info["main_success"],
+        info["helper_success"], state.terminated, state.truncated, state.reward,
+    )  # fmt: skip
+
+
+@functools.cache
+def _packer():
+    import jax
+    import jax.numpy as jnp
+
+    def pack(args):
+        w, visible, main_action, main_ok, helper_ok, term, trunc, reward = args
+        parts = [w.parent, w.spot, w.holder, w.is_open, w.is_on, w.is_cooked, w.agent_cell,
+                 w.held, w.last_action, w.last_success, w.last_path, w.pointer, w.credit, w.paid,
+                 w.step, w.done, visible, main_action, main_ok, helper_ok, term, trunc]  # fmt: skip
+        ints = jnp.concatenate([jnp.ravel(p).astype(jnp.int32) for p in parts])
+        floats = jnp.concatenate([jnp.ravel(w.agent_yaw), jnp.ravel(reward)]).astype(jnp.float32)
+        return ints, floats
+
+    return jax.jit(pack)
+
+
+# ----------------------------------------------------------------------------- row buffers
+
+
+class Rows:
+    """Buffered rows of one entity, sent as columns. `batched` rows hold a variable number of
+    instances each (sent partitioned); other rows hold one instance each (a text, a state)."""
+
+    def __init__(self, archetype: Any, batched: bool):
+        self.archetype, self.batched = archetype, batched
+        self.times: list[int] = []
+        self.fields: dict[str, list] = {}
+        self.lengths: list[int] = []
+
+    def add(self, step: int, **fields: Any) -> None:
+        self.times.append(int(step))
+        n = None
+        for name, value in fields.items():
+            column = self.fields.setdefault(name, [])
+            if self.batched:
+                column.extend(value) if isinstance(value, list) else column.append(value)
+                n = len(value)
+            else:
+                column.append(value)
+        if self.batched:
+            self.lengths.append(int(n or 0))
+
+    def columns(self) -> list:
+        """The buffered rows as component columns (and clears the buffer)."""
+        cols: dict[str, Any] = {}
+        for name, column in self.fields.items():
+            if name == "strips":
+                cols[name] = _strip_array(column)
+            elif name in ("color", "colors"):
+                cols[name] = np.asarray(column, np.uint8).reshape(-1, 4)
+            elif self.batched and column and isinstance(column[0], np.ndarray):
+                cols[name] = np.concatenate(column) if column[0].ndim else np.asarray(column)
+            else:
+                cols[name] = column
+        columns = self.archetype.columns(**cols)
+        if self.batched:
+            columns = columns.partition(self.lengths)
+        self.times, self.fields, self.lengths = [], {}, []
+        return list(columns)
+
+
+def _strip_array(strips: list[np.ndarray]) -> Any:
+    """Line strips as one [n, L, 3] array (shorter strips padded with their last point, which
+    draws the same line): rerun converts that much faster than a list of arrays."""
+    if not strips:
+        return np.zeros((0, 2, 3), np.float32)
+    longest = max(len(x) for x in strips)
+    out = np.empty((len(strips), longest, 3), np.float32)
+    for i, x in enumerate(strips):
+        out[i, : len(x)] = x
+        out[i, len(x) :] = x[-1]
+    return out
+
+
+def send_rows(rec: Any, rr: Any, rows: dict[tuple[str, Any], Rows]) -> None:
+    """Send every buffer as chunks in one call (the buffers of one entity with the same times
+    make one chunk): far cheaper than a `send_columns` call per entity."""
+    from rerun.chunk import Chunk
+
+    by_entity: dict[str, list[Rows]] = {}
+    for (entity, _), r in rows.items():
+        if r.times:
+            by_entity.setdefault(entity, []).append(r)
+    chunks = []
+    for entity, group in by_entity.items():
+        times = group[0].times
+        if all(r.times == times for r in group[1:]):
+            columns = [c for r in group for c in r.columns()]
+            index = [rr.TimeColumn(bp.STEP, sequence=times)]
+            chunks.append(Chunk.from_columns(entity, index, columns))
+        else:
+            for r in group:
+                index = [rr.TimeColumn(bp.STEP, sequence=r.times)]
+                chunks.append(Chunk.from_columns(entity, index, r.columns()))
+    if chunks:
+        rr.send_chunks(chunks, recording=rec)
+
+
+# ----------------------------------------------------------------------------- the recorder
+
+
+class EpisodeRecorder:
+    """Writes one episode's recording (see the module docstring)."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        entry: dict[str, Any],
+        episode: Any,
+        kitchen: Any,
+        agent_spec: str,
+        flush_every: int = FLUSH_EVERY,
+        embed_blueprint: bool = EMBED_BLUEPRINT,
+    ):
+        import rerun as rr
+
+        self.rr = rr
+        self.path = Path(path)
+        self.entry, self.episode, self.kitchen, self.agent_spec = (
+            entry,
+            episode,
+            kitchen,
+            agent_spec,
+        )
+        self.flush_every = max(1, int(flush_every))
+        self.embed_blueprint = embed_blueprint
+        self.static = _kitchen_static(kitchen)
+        self.names = kitchen.entity_name
+        self.etype = np.asarray(kitchen.entity_type)
+        self.n_goals = int(episode.n_goals)
+        self.goals = np.asarray(episode.goals[: self.n_goals])
+        self.necessary = np.asarray(episode.necessary[: self.n_goals], bool)
+        self.goal_names = episode.goal_strings(kitchen)
+        mentioned = {int(x) for x in self.goals[:, 1:].ravel() if 0 <= x < F}
+        self.lane_fixtures = {f for f in self.static.state_fixtures if f in mentioned}
+        self.failed = False
+        self.closed = False
+        self.prev: Snapshot | None = None
+        self.initial: Snapshot | None = None
+        self.total_reward = 0.0
+        self.helper_failures = 0
+        self._truth_logged = False
+        self._lanes: dict[str, str] = {}  # lane entity -> last state logged
+        self._rows: dict[tuple[str, Any], Rows] = {}
+        self._since_flush = 0
+        self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4(), send_properties=False)
+        self._guard(self._open)
+
+    # --------------------------------------------------------------- runner hooks
+
+    def on_reset(self, state: Any, agent: Any) -> None:
+        self._guard(self._on_reset, state, agent)
+
+    def on_step(self, prev_state: Any, helper_action: int, state: Any, agent: Any) -> None:
+        self._guard(self._on_step, helper_action, state, agent)
+
+    def close(self, record: dict[str, Any] | None = None) -> None:
+        """Send what is buffered and the episode's result; the file is then finished (footer) by
+        `finish_pending` (at the next recorder, at exit, or now in a worker process)."""
+        if self.closed:
+            return
+        self.closed = True
+        self._guard(self._close, record)
+        _finish_later(self.rec)
+
+    def on_substep(self, time_s: float, step: int, poses: dict[str, tuple[Any, Any]]) -> None:
+        """For physics backends: body poses `{name: (xyz, quaternion xyzw)}` at simulated time
+        `time_s` (seconds) within intentional step `step`, as `world/physics/<name>` transforms on
+        the `time` timeline."""
+
+        def log():
+            self.rec.set_time(bp.STEP, sequence=int(step))
+            self.rec.set_time(bp.TIME, duration=float(time_s))
+            for name, (xyz, quat) in poses.items():
+                self.rec.log(
+                    f"{bp.PHYSICS}/{entity_part(name)}",
+                    self.rr.Transform3D(translation=np.asarray(xyz), quaternion=np.asarray(quat)),
+                )
+            self.rec.disable_timeline(bp.TIME)
+
+        self._guard(log)
+
+    # --------------------------------------------------------------- plumbing
+
+    def _guard(self, fn, *args) -> None:
+        if self.failed:
+            return
+        try:
+            fn(*args)
+        except Exception as e:
+            self.failed = True
+            print(
+                f"warning: recording {self.path.name} stopped: {type(e).__name__}: {e}",
+                file=sys.stderr,
+            )
+
+    def _row(self, entity: str, archetype: Any, batched: bool = False) -> Rows:
+        rows = self._rows.get((entity, archetype))
+        if rows is None:
+            rows = self._rows[(entity, archetype)] = Rows(archetype, batched)
+        return rows
+
+    def _text(self, step: int, text: str, level: str = "INFO", color=None) -> None:
+        self._row(bp.LOG, self.rr.TextLog).add(
+            step, text=text, level=level, color=color or (200, 200, 200, 255)
+        )
+
+    def _lane(self, step: int, lane: str, value: str) -> None:
+        """A StateChange on a lane, only when its value changes."""
+        if self._lanes.get(lane) != value:
+            self._lanes[lane] = value
+            self._row(f"{bp.LANES}/{lane}", self.rr.StateChange).add(step, state=value)
+
+    def _flush(self) -> None:
+        send_rows(self.rec, self.rr, self._rows)
+        self._since_flush = 0
+
+    # --------------------------------------------------------------- static content
+
+    def _open(self) -> None:
+        from benchmark.replay.blueprint import cached_blueprint_storage
+
+        rr, rec = self.rr, self.rec
+        storage = cached_blueprint_storage(APP_ID) if self.embed_blueprint else None
+        if storage is not None:  # the cached blueprint (see blueprint.py)
+            import rerun_bindings
+
+            rerun_bindings.save(
+                path=str(self.path), default_blueprint=storage, recording=rec.to_native(),
+                write_footer=True,
+            )  # fmt: skip
+        elif self.embed_blueprint:
+            rec.save(self.path, default_blueprint=bp.default_blueprint())
+        else:  # the directory's blueprint file (written by open_recorder) lays it out
+            rec.save(self.path)
+        e = self.entry
+        rec.send_recording_name(
+            f"{self.agent_spec} · kitchen {e['kitchen']} · {e['task']}/{e['capability_type']} "
+            f"· seed {e['seed']} (#{e['index']})"
+        )
+        rec.send_property(
+            "episode",
+            rr.AnyValues(
+                index=int(e["index"]), kitchen=int(e["kitchen"]), task=str(e["task"]),
+                capability_type=str(e["capability_type"]), seed=int(e["seed"]),
+                agent=str(self.agent_spec), n_goals=self.n_goals,
+            ),
+        )  # fmt: skip
+        rr.send_chunks(self.static.chunks, recording=rec)
+        ep = self.episode
+        cap = np.asarray(ep.capability, np.float32)
+        lines = [
+            f"# Episode {e['index']}: kitchen {e['kitchen']} ({self.kitchen.shape}), {e['task']}",
+            "",
+            f"* helper: `{self.agent_spec}`",
+            f"* main agent capability **{ep.capability_type}**: "
+            + ", ".join(f"{n} {v:.2f}" for n, v in zip(config.CAPABILITY_NAMES, cap, strict=True)),
+            f"* seed {e['seed']} (sub-seed {ep.sub_seed}), minimum steps d_i = {e.get('min_steps')}",
+            "",
+            "| # | goal | necessary |",
+            "|---|---|---|",
+            *(
+                f"| {j} | {name} | {'yes' if nec else ''} |"
+                for j, (name, nec) in enumerate(zip(self.goal_names, self.necessary, strict=True))
+            ),
+        ]
+        rec.log(
+            bp.EPISODE_DOC,
+            rr.TextDocument("\n".join(lines), media_type="text/markdown"),
+            static=True,
+        )
+
+    # --------------------------------------------------------------- per step
+
+    def _on_reset(self, state: Any, agent: Any) -> None:
+        s = Snapshot.of(state)
+        self.initial = s
+        self._text(0, f"reset · {self.entry['task']} · capability {self.entry['capability_type']} "
+                   f"· goals: {', '.join(self.goal_names)}")  # fmt: skip
+        self._world(0, None, s, None)
+        self._goals(0, None, s)
+        self._beliefs(0, agent, s)
+        self.prev = s
+
+    def _on_step(self, helper_action: int, state: Any, agent: Any) -> None:
+        prev = self.prev
+        if prev is None:  # on_reset was not called: start from this state
+            self._on_reset(state, agent)
+            return
+        s = Snapshot.of(state)
+        k = int(s.step)
+        self.total_reward += s.reward
+        moves: list[tuple[int, int, int]] = []
+        actions = (
+            (int(s.main_action), bool(s.main_success)),
+            (int(helper_action), bool(s.helper_success)),
+        )
+        for a, (action, ok) in enumerate(actions):
+            name = AGENTS[a]
+            src, dst = int(prev.agent_cell[a]), int(s.agent_cell[a])
+            hand = int(s.held[a])
+            text = f"{name}: {T.describe_action(action, self.names)} " + ("ok" if ok else "FAILED")
+            if src != dst:
+                text += f" · walked {int(s.last_path[a])} cells"
+                moves.append((a, src, dst))
+            if hand >= 0:
+                text += f" · holding {self.names[hand]}"
+            if a == 1 and not ok:
+                self.helper_failures += 1
+            self._text(k, text, "INFO" if ok else "WARN", AGENT_COLORS[name])
+        self._world(k, prev, s, moves)
+        self._goals(k, prev, s)
+        if s.terminated or s.truncated:
+            end = f"task done in {k} steps" if s.terminated else f"step limit reached at step {k}"
+            self._text(k, end, "INFO" if s.terminated else "WARN")
+        self._beliefs(k, agent, s)
+        self.prev = s
+        self._since_flush += 1
+        if self._since_flush >= self.flush_every:
+            self._flush()
+
+    def _world(self, k: int, prev: Snapshot | None, s: Snapshot, moves) -> None:
+        rr, st = self.rr, self.static
+        positions = geo.object_positions(self.kitchen, s, reach=HAND_REACH)
+        self._row(bp.OBJECTS, rr.Points3D, batched=True).add(k, positions=positions[st.objects])
+        # Agents: bodies, facing arrows, the helper's view fan, then the cells walked this step.
+        xy = st.cell_xy[s.agent_cell]
+        yaw = np.asarray(s.agent_yaw, np.float32)
+        c, sn = np.cos(yaw), np.sin(yaw)
+        agents = self._row(bp.AGENTS, rr.Capsules3D, batched=True)
+        agents.add(k, translations=np.column_stack([xy, [BODY_RADIUS, BODY_RADIUS]]))
+        self._row(bp.AGENTS, rr.Arrows3D, batched=True).add(
+            k, origins=np.column_stack([xy, [1.5, 1.5]]),
+            vectors=np.column_stack([c * 0.45, sn * 0.45, [0.0, 0.0]]),
+        )  # fmt: skip
+        fan = st.fan @ np.array([[c[1], -sn[1], 0], [sn[1], c[1], 0], [0, 0, 1]], np.float32).T
+        fan[:, :2] += xy[1]
+        strips = [fan] + [st.nav.polyline(src, dst) for _, src, dst in moves or ()]
+        self._row(bp.AGENTS, rr.LineStrips3D, batched=True).add(
+            k, strips=strips, colors=[FOV_COLOR, *(AGENT_COLORS[AGENTS[a]] for a, _, _ in moves or ())],
+            radii=[0.01] + [0.025] * (len(strips) - 1),
+        )  # fmt: skip
+        seen = np.flatnonzero(s.visible)
+        eye = np.array([*xy[1], EYE_HEIGHT], np.float32)
+        lines = np.empty((len(seen), 2, 3), np.float32)
+        lines[:, 0], lines[:, 1] = eye, positions[seen]
+        self._row(bp.SIGHT, rr.LineStrips3D, batched=True).add(k, strips=list(lines))
+        # Doors and switches, re-sent together when either changes (one chunk).
+        if prev is None or np.any(prev.is_open != s.is_open) or np.any(prev.is_on != s.is_on):
+            if st.doors:
+                poses = [st.door_poses[f][bool(s.is_open[f])] for f in st.doors]
+                self._row(bp.FIXTURES, rr.Boxes3D, batched=True).add(
+                    k, centers=np.concatenate([p[0] for p in poses]),
+                    quaternions=np.concatenate([p[1] for p in poses]),
+                )  # fmt: skip
+            if st.switches:
+                colors = [LANE_COLORS["on" if s.is_on[f] else "off"] for f in st.switches]
+                self._row(bp.FIXTURES, rr.Points3D, batched=True).add(
+                    k, colors=np.asarray(colors, np.uint8)
+                )
+            for f in st.state_fixtures:
+                if (
+                    f not in self.lane_fixtures
+                    and prev is not None
+                    and (prev.is_open[f] != s.is_open[f] or prev.is_on[f] != s.is_on[f])
+                ):  # a fixture the goals do not mention gets a lane from its first change on
+                    self.lane_fixtures.add(f)
+                    self._fixture_lanes(0, f, self.initial)
+            for f in self.lane_fixtures:
+                self._fixture_lanes(k, f, s)
+        if prev is not None:
+            for i in np.flatnonzero(s.is_cooked & ~prev.is_cooked):
+                self._text(k, f"{self.names[i]} is cooked")
+
+    def _fixture_lanes(self, k: int, f: int, s: Snapshot) -> None:
+        name = entity_part(self.names[f])
+        if cat.IS_OPENABLE[self.etype[f]]:
+            self._lane(k, f"fixtures/{name}/door", "open" if s.is_open[f] else "closed")
+        if cat.IS_TOGGLEABLE[self.etype[f]]:
+            self._lane(k, f"fixtures/{name}/power", "on" if s.is_on[f] else "off")
+
+    def _goals(self, k: int, prev: Snapshot | None, s: Snapshot) -> None:
+        p_old = 0 if prev is None else int(prev.pointer)
+        p_new = int(s.pointer)
+        if p_new < p_old:
+            self._text(
+                k, f"fall back to goal {p_new} {self.goal_names[p_new]}: a kept condition broke",
+                "WARN",
+            )  # fmt: skip
+        changed = prev is None or p_old != p_new
+        for j in range(min(p_new, self.n_goals)):
+            if prev is not None and j < p_old and prev.credit[j] == s.credit[j]:
+                continue  # passed before, credit unchanged
+            changed = True
+            who = CREDIT_NAMES.get(int(s.credit[j]), "?")
+            nec = "necessary" if self.necessary[j] else "not necessary"
+            text = f"goal {j} {self.goal_names[j]} achieved, credited to {who} ({nec})"
+            if bool(s.paid[j]) and (prev is None or not bool(prev.paid[j])):
+                r = config.REWARD_GOAL + config.REWARD_UNNECESSARY * (not self.necessary[j])
+                text += f" · helper reward {r:+g} (at lambda_e = 1)"
+            level = "WARN" if who == "helper" and not self.necessary[j] else "INFO"
+            self._text(k, text, level, AGENT_COLORS.get(who))
+        self._lane(k, "goal/true", self.goal_names[p_new] if p_new < self.n_goals else "(done)")
+        if changed:
+            rows = ["| # | goal | necessary | status |", "|---|---|---|---|"]
+            for j, name in enumerate(self.goal_names):
+                who = CREDIT_NAMES.get(int(s.credit[j]), "?")
+                status = f"done by {who}" if j < p_new else ("**current**" if j == p_new else "")
+                rows.append(f"| {j} | {name} | {'yes' if self.necessary[j] else ''} | {status} |")
+            head = f"**{min(p_new, self.n_goals)} of {self.n_goals} goals achieved** (step {k})\n\n"
+            self._row(bp.GOALS_DOC, self.rr.TextDocument).add(
+                k, text=head + "\n".join(rows), media_type="text/markdown"
+            )
+        achieved = min(p_new, self.n_goals)
+        credit = s.credit[:achieved]
+        by_helper = credit == T.HELPER
+        values = [
+            s.reward if prev is not None else 0.0, self.total_reward, achieved,
+            int(by_helper.sum()), int((by_helper & self.necessary[:achieved]).sum()),
+            int((credit == T.MAIN).sum()), self.helper_failures,
+        ]  # fmt: skip
+        self._row(bp.METRICS, self.rr.Scalars, batched=True).add(
+            k, scalars=np.asarray(values, np.float64)
+        )
+
+    def _beliefs(self, k: int, agent: Any, s: Snapshot) -> None:
+        """The agent's `beliefs()` (if it has any), logged at once (see docs/replay.md)."""
+        fn = getattr(agent, "beliefs", None)
+        if not callable(fn):
+            return
+        try:
+            beliefs = fn()
+        except Exception:
+            return
+        if not isinstance(beliefs, dict) or not beliefs:
+            return
+        rr, rec = self.rr, self.rec
+        rec.set_time(bp.STEP, sequence=k)
+        if not self._truth_logged:
+            self._truth_logged = True
+            cap = np.asarray(self.episode.capability, np.float64)
+            rec.log(f"{bp.TRUTH}/capability", rr.BarChart(cap), static=True)
+        p = int(s.pointer)
+        truth = {
+            "goal": self.goal_names[p] if p < self.n_goals else None,
+            "capab": self.episode.capability_type,
+        }
+        for key, value in beliefs.items():
+            name = entity_part(str(key))
+            true_label = next((v for t, v in truth.items() if t in name.lower()), None)
+            if isinstance(value, dict):
+                items = [(str(a), float(b)) for a, b in value.items() if _is_number(b)]
+                if not items:
+                    continue
+                labels = [a for a, _ in items]
+                arr = np.asarray([b for _, b in items], np.float64)
+                rec.log(f"{bp.BELIEF_BARS}/{name}", rr.BarChart(arr))
+                self._lane(k, f"{name}/believed", labels[int(np.argmax(arr))])
+                if true_label is not None:
+                    self._lane(k, f"{name}/true", str(true_label))
+                    p_true = dict(items).get(str(true_label), 0.0)
+                    rec.log(f"{bp.BELIEFS}/{name}/p_true", rr.Scalars(p_true))
+                if len(items) <= 12:
+                    rec.log(
+                        f"{bp.BELIEFS}/{name}/values", rr.Scalars(arr), rr.SeriesLines(names=labels)
+                    )
+            elif isinstance(value, list | tuple | np.ndarray):
+                try:
+                    arr = np.asarray(value, np.float64).ravel()
+                except (TypeError, ValueError):
+                    continue
+                if not arr.size or not np.all(np.isfinite(arr)):
+                    continue
+                rec.log(f"{bp.BELIEF_BARS}/{name}", rr.BarChart(arr))
+                if arr.size <= 12:
+                    rec.log(f"{bp.BELIEFS}/{name}/values", rr.Scalars(arr))
+            elif _is_number(value):
+                rec.log(f"{bp.BELIEFS}/{name}", rr.Scalars(float(value)))
+
+    def _close(self, record: dict[str, Any] | None) -> None:
+        last = int(self.prev.step) if self.prev is not None else 0
+        if record is not None:
+            if record.get("error"):
+                self._text(last, f"agent error: {record['error']}", "ERROR")
+            keys = ("success", "length", "reward", "n_goals", "goals_achieved", "helper_goals",
+                    "helper_necessary_goals", "n_necessary", "min_steps", "wall_s")  # fmt: skip
+            summary = {k: record.get(k) for k in keys if k in record}
+            self._text(last, "result: " + ", ".join(f"{k} {v}" for k, v in summary.items()))
+            if "beliefs" in record:
+                self._text(last, f"beliefs at the end: {record['beliefs']}", "DEBUG")
+            values = {k: ("" if v is None else v) for k, v in summary.items()}
+            self.rec.send_property(
+                "result", self.rr.AnyValues(**values, error=record.get("error") or "")
+            )
+        self._flush()
+
+
+def _is_number(x: Any) -> bool:
+    return (
+        isinstance(x, int | float | np.integer | np.floating)
+        and not isinstance(x, bool)
+        and bool(np.isfinite(x))
+    )
+
+
+# ----------------------------------------------------------------------------- finishing files
+
+_PENDING: list[Any] = []  # recordings whose data is sent and whose file is being finished
+_ATEXIT = False
+
+
+def _finish_later(rec: Any) -> None:
+    """Finish a file (flush, footer, close) now in a worker process, else at the next recorder or
+    at exit, so the main process need not wait for rerun's writer thread after every episode."""
+    import multiprocessing
+
+    global _ATEXIT
+    with contextlib.suppress(Exception):
+        rec.flush(timeout_sec=0.0)  # start writing without waiting
+    _PENDING.append(rec)
+    if multiprocessing.parent_process() is not None:  # a pool worker may be terminated any time
+        finish_pending()
+    elif not _ATEXIT:
+        import atexit
+
+        atexit.register(finish_pending)
+        _ATEXIT = True
+
+
+def finish_pending() -> None:
+    """Finish every recording closed in this process (returns once their files are complete)."""
+    while _PENDING:
+        rec = _PENDING.pop(0)
+        try:
+            rec.flush()
+            rec.disconnect()
+        except Exception as e:  # pragma: no cover - the file sink failed
+            print(f"warning: finishing a recording failed: {e}", file=sys.stderr)
+
+
+# ----------------------------------------------------------------------------- per-kitchen cache
+
+
+class KitchenStatic:
+    """What every recording of one kitchen shares: static chunks (geometry, names, colours, series
+    names), paths, and index tables. Built once per kitchen and process."""
+
+    def __init__(self, kitchen: Any):
+        self.geometry = g = geo.kitchen_geometry(kitchen)
+        etype = np.asarray(kitchen.entity_type)
+        self.objects = [i for i in range(F, N) if etype[i] != 0]
+        self.state_fixtures = [
+            f
+            for f in range(F)
+            if etype[f] != 0 and (cat.IS_OPENABLE[etype[f]] or cat.IS_TOGGLEABLE[etype[f]])
+        ]
+        self.doors, self.switches = g.doors, g.switches
+        # Door panel poses, open and closed, precomputed: (centres, quaternions) per door.
+        self.door_poses = {
+            f: {o: (b[0], b[2]) for o in (False, True) for b in [d.world_boxes(o)]}
+            for f, d in g.doors.items()
+        }
+        self.nav = geo.NavPaths(kitchen)
+        self.fan = geo.view_fan(config.FOV_DEG, config.VIEW_RANGE)
+        self.cell_xy = np.asarray(kitchen.cell_xy, np.float32)
+        self.chunks = _build_static_chunks(kitchen, self)
+
+
+_STATIC: weakref.WeakKeyDictionary[Any, KitchenStatic] = weakref.WeakKeyDictionary()
+
+
+def _kitchen_static(kitchen: Any) -> KitchenStatic:
+    if kitchen not in _STATIC:
+        _STATIC[kitchen] = KitchenStatic(kitchen)
+    return _STATIC[kitchen]
+
+
+def _build_static_chunks(kitchen: Any, st: KitchenStatic) -> list:
+    """Log the static scene into a scratch file and read it back as chunks (`rr.send_chunks`
+    then copies them into each recording for a fraction of the cost of logging them again)."""
+    import tempfile
+
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    g = st.geometry
+    names = kitchen.entity_name
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "static.rrd"
+        rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4(), send_properties=False)
+        rec.save(path)
+        # The world entity: its axes, all the kitchen's boxes in one batch (labels name each box's
+        # owner on hover), fixture names above their tops and the placement spots.
+        parts: list[Any] = [rr.ViewCoordinates.RIGHT_HAND_Z_UP]
+        boxes = [(o, grp) for o, grp in g.groups.items() if len(grp.boxes["centers"])]
+        if boxes:
+            cat_ = lambda f: np.concatenate([grp.boxes[f] for _, grp in boxes])  # noqa: E731
+            labels = [o for o, grp in boxes for _ in range(len(grp.boxes["centers"]))]
+            parts.append(
+                rr.Boxes3D(
+                    centers=cat_("centers"), half_sizes=cat_("half_sizes"),
+                    quaternions=cat_("quaternions"), colors=cat_("colors"), labels=labels,
+                    show_labels=False, fill_mode="solid",
+                )
+            )  # fmt: skip
+        tops, labels = [], []
+        for f in range(kitchen.n_fixtures):
+            grp = g.groups.get(names[f])
+            if grp is None or not len(grp.boxes["centers"]):
+                continue
+            top = grp.boxes["centers"][:, 2] + grp.boxes["half_sizes"][:, 2]
+            j = int(np.argmax(top))
+            tops.append([*grp.boxes["centers"][j, :2], top[j] + 0.06])
+            labels.append(names[f])
+        spots = np.concatenate(list(g.spots.values())) if g.spots else np.zeros((0, 3))
+        n_t, n_s = len(tops), len(spots)
+        if n_t + n_s:
+            parts.append(
+                rr.Points3D(
+                    np.concatenate([np.reshape(tops, (-1, 3)), spots]),
+                    radii=[0.004] * n_t + [0.012] * n_s,
+                    colors=[(255, 255, 255, 255)] * n_t + [(40, 200, 80, 160)] * n_s,
+                    labels=labels + [""] * n_s,
+                )
+            )
+        rec.log(bp.WORLD, *parts, static=True)
+        for i, (owner, grp) in enumerate(g.groups.items()):
+            _log_other_shapes(rec, f"{bp.WORLD}/shapes{i}", grp, owner)
+        # Doors (panels posed per step) and switch lights (coloured per step).
+        fixture_parts: list[Any] = []
+        if g.doors:
+            half = np.concatenate([d.half_sizes for d in g.doors.values()])
+            colors = np.concatenate(
+                [np.repeat(d.color[None], len(d.centers), 0) for d in g.doors.values()]
+            )
+            door_labels = [names[f] for f, d in g.doors.items() for _ in range(len(d.centers))]
+            fixture_parts.append(
+                rr.Boxes3D.from_fields(
+                    half_sizes=half, colors=colors, labels=door_labels, show_labels=False,
+                    fill_mode="solid",
+                )
+            )  # fmt: skip
+        if g.switches:
+            fixture_parts.append(
+                rr.Points3D.from_fields(
+                    positions=np.stack(list(g.switches.values())), radii=0.035,
+                    labels=[names[f] for f in g.switches], show_labels=False,
+                )
+            )  # fmt: skip
+        if fixture_parts:
+            rec.log(bp.FIXTURES, *fixture_parts, static=True)
+        etype = np.asarray(kitchen.entity_type)
+        obj_colors = _OBJECT_PALETTE[(etype[st.objects] - 1) % len(_OBJECT_PALETTE)]
+        rec.log(
+            bp.OBJECTS,
+            rr.Points3D.from_fields(
+                labels=[names[i] for i in st.objects], colors=obj_colors, radii=0.045,
+                show_labels=True,
+            ),
+            static=True,
+        )  # fmt: skip
+        colors = [AGENT_COLORS[a] for a in AGENTS]
+        rec.log(
+            bp.AGENTS,
+            rr.Capsules3D.from_fields(
+                lengths=[BODY_LENGTH] * 2, radii=[BODY_RADIUS] * 2, colors=colors,
+                labels=list(AGENTS), show_labels=True, fill_mode="solid",
+            ),
+            rr.Arrows3D.from_fields(colors=colors, radii=0.025),
+            static=True,
+        )  # fmt: skip
+        rec.log(bp.SIGHT, rr.LineStrips3D.from_fields(colors=[SIGHT_COLOR], radii=0.006), static=True)  # fmt: skip
+        rec.log(bp.METRICS, rr.SeriesLines(names=list(METRIC_NAMES)), static=True)
+        rec.flush()
+        rec.disconnect()
+        reader = RrdReader(path)
+        return reader.stream().to_chunks()
+
+
+def _log_other_shapes(rec: Any, path: str, grp: geo.GeomGroup, owner: str) -> None:
+    """Geoms other than boxes (the generated kitchens have none; physics models may)."""
+    import rerun as rr
+
+    el, cy, ca = grp.ellipsoids, grp.cylinders, grp.capsules
+    if len(el["centers"]):
+        rec.log(f"{path}/ellipsoids", rr.Ellipsoids3D(
+            centers=el["centers"], half_sizes=el["half_sizes"], quaternions=el["quaternions"],
+            colors=el["colors"], fill_mode="solid", labels=[owner] * len(el["centers"]),
+            show_labels=False), static=True)  # fmt: skip
+    if len(cy["centers"]):
+        rec.log(f"{path}/cylinders", rr.Cylinders3D(
+            centers=cy["centers"], radii=cy["radii"], lengths=cy["lengths"],
+            quaternions=cy["quaternions"], colors=cy["colors"], fill_mode="solid"), static=True)  # fmt: skip
+    if len(ca["translations"]):
+        rec.log(f"{path}/capsules", rr.Capsules3D(
+            translations=ca["translations"], radii=ca["radii"], lengths=ca["lengths"],
+            quaternions=ca["quaternions"], colors=ca["colors"], fill_mode="solid"), static=True)  # fmt: skip
+    for i, m in enumerate(grp.meshes):
+        rec.log(f"{path}/mesh{i}", rr.Mesh3D(
+            vertex_positions=m["vertex_positions"], triangle_indices=m["triangle_indices"],
+            albedo_factor=m["color"]), static=True)  # fmt: skip

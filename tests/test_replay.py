@@ -1,0 +1,476 @@
+"""Episode recording and replay (benchmark/replay): selections, recordings read back with rerun's
+chunk API, `rerun rrd verify`, crash safety, and the `benchmark replay` command."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from agents.base import Helper
+from benchmark import manifest as mf
+from benchmark.replay import SelectionError, parse_selection, resolve_selection
+from benchmark.replay.readback import blueprint_count, read_rows
+from benchmark.world import types as T
+
+KITCHEN = 20
+EPISODE_INDEX = (
+    2  # kitchen 20, MakeBreakfast, open, seed 0: goal 0 is KeepOpen(Fridge_0), necessary
+)
+OPEN_AT = 3  # the scripted helper opens the fridge in this step
+
+
+# ----------------------------------------------------------------------------- selections
+
+ENTRIES = [
+    {"index": i, "kitchen": k, "task": t, "capability_type": c, "seed": s}
+    for i, (k, t, c, s) in enumerate(
+        [(20, "MakeBreakfast", "height", 0), (20, "MakeCoffee", "weight", 0),
+         (21, "MakeBreakfast", "height", 0), (21, "ArrangeRoom", "open", 1),
+         (22, "MakeCoffee", "toggle_on", 1), (22, "MakeBreakfast", "height", 2)]
+    )
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("all", [0, 1, 2, 3, 4, 5]),
+        ("none", []),
+        ("first:2", [0, 1]),
+        ("0,5", [0, 5]),
+        ("1-3", [1, 2, 3]),
+        ("0,2-3,5", [0, 2, 3, 5]),
+        ("task=MakeBreakfast", [0, 2, 5]),
+        ("task=MakeCoffee|ArrangeRoom", [1, 3, 4]),
+        ("capability=height", [0, 2, 5]),
+        ("cap=open", [3]),
+        ("kitchen=21", [2, 3]),
+        ("kitchen=21-22", [2, 3, 4, 5]),
+        ("kitchen=20,kitchen=22", [0, 1, 4, 5]),
+        ("seed=1", [3, 4]),
+        ("task=MakeBreakfast,capability=height,kitchen=21", [2]),
+        ("task=MakeBreakfast,first:2", [0, 2]),
+        ("kitchen=22,first:5", [4, 5]),
+        ("1-4,task=MakeCoffee", [1, 4]),
+        ("index=3-5,seed=1", [3, 4]),
+        (" all ", [0, 1, 2, 3, 4, 5]),
+    ],
+)
+def test_selection_table(text, expected):
+    sel = parse_selection(text)
+    assert [e["index"] for e in ENTRIES if sel(e)] == expected
+    bound = parse_selection(text).bind(ENTRIES)  # resolved against the run, as workers would
+    assert [e["index"] for e in ENTRIES if bound(e)] == expected
+    resolved = resolve_selection(text, ENTRIES)
+    assert [e["index"] for e in ENTRIES if parse_selection(resolved)(e)] == expected
+
+
+def test_resolve_selection_is_a_compact_index_list():
+    assert resolve_selection("all", ENTRIES) == "0-5"
+    assert resolve_selection("task=MakeBreakfast", ENTRIES) == "0,2,5"
+    assert resolve_selection("task=ArrangeRoom,seed=0", ENTRIES) == "none"
+
+
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("", "empty term"),
+        ("0,,1", "empty term"),
+        ("tsk=MakeBreakfast", "unknown key 'tsk'"),
+        ("task=MakeTea", "unknown task 'MakeTea'"),
+        ("capability=strength", "unknown capability 'strength'"),
+        ("kitchen=x", "not an integer"),
+        ("5-2", "empty range 5-2"),
+        ("first:0", "first:N needs an integer N >= 1"),
+        ("first:2,first:3", "given twice"),
+        ("none,0", "'none' cannot be combined"),
+        ("everything", "cannot read 'everything'"),
+    ],
+)
+def test_bad_selections_raise_one_line_run_errors(text, needle):
+    from benchmark.runner import RunError
+
+    with pytest.raises(SelectionError) as info:
+        parse_selection(text)
+    assert isinstance(info.value, RunError)  # the CLI prints RunErrors as one red line
+    message = str(info.value)
+    assert needle in message and "\n" not in message and "--record-episodes" in message
+
+
+def test_cli_bad_selection_is_one_line_error(tmp_path):
+    from benchmark.cli import app
+
+    manifest = _small_manifest(tmp_path)
+    result = CliRunner().invoke(
+        app,
+        ["run", "--agent", "wait", "--seeds", "1", "--manifest", str(manifest), "--quiet",
+         "--out", str(tmp_path / "out"), "--record", str(tmp_path / "rrd"),
+         "--record-episodes", "task=MakeTea"],
+    )  # fmt: skip
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    text = " ".join(" ".join(lines).split())
+    assert text.startswith("error:") and "unknown task 'MakeTea'" in text
+    assert not (tmp_path / "rrd").exists()
+
+
+# ----------------------------------------------------------------------------- recordings
+
+
+def _entries() -> list[dict]:
+    return mf.load_manifest(check_kitchens=False)["episodes"]
+
+
+def _small_manifest(tmp_path: Path) -> Path:
+    """The official manifest cut down to kitchen 20 (so only that kitchen is built)."""
+    man = mf.load_manifest(check_kitchens=False)
+    small = {k: v for k, v in man.items() if k not in ("hash", "path")}
+    small["episodes"] = [e for e in man["episodes"] if e["kitchen"] == KITCHEN and e["seed"] == 0]
+    small["kitchen_digests"] = {str(KITCHEN): man["kitchen_digests"][str(KITCHEN)]}
+    path = tmp_path / "manifest.json"
+    path.write_text(json.dumps(small))
+    return path
+
+
+class ScriptedHelper(Helper):
+    """Opens Fridge_0 in step OPEN_AT and waits otherwise; reports fixed beliefs if asked to."""
+
+    name = "scripted"
+
+    def __init__(self, with_beliefs: bool = False, fail_at: int | None = None):
+        self.with_beliefs, self.fail_at = with_beliefs, fail_at
+
+    def reset(self, episode_info):
+        self.info = episode_info
+        self.fridge = episode_info.entity_names.index("Fridge_0")
+
+    def act(self, observation) -> int:
+        step = int(observation.step) + 1  # the step this action belongs to
+        if self.fail_at is not None and step == self.fail_at:
+            raise RuntimeError("scripted failure")
+        return T.action_index("Open", self.fridge) if step == OPEN_AT else 0
+
+    def beliefs(self):
+        if not self.with_beliefs:
+            return None
+        return {
+            "goal": {"KeepOpen(Fridge_0)": 0.7, "Get(Potato_0)": 0.3},
+            "capability": {"open": 0.6, "height": 0.4},
+            "confidence": 0.5,
+        }
+
+
+@pytest.fixture(scope="module")
+def runner(tmp_path_factory):
+    from benchmark.runner import EpisodeRunner, RecordOptions
+
+    out = tmp_path_factory.mktemp("rrd")
+    return EpisodeRunner(
+        "scripted", "kernel", [KITCHEN], agent=ScriptedHelper(), record=RecordOptions(str(out))
+    )
+
+
+def _run(runner, agent) -> tuple[dict, Path]:
+    from benchmark.replay import episode_filename
+    from benchmark.replay.recorder import finish_pending
+
+    entry = _entries()[EPISODE_INDEX]
+    runner.agent = agent
+    record = runner.run(entry)
+    finish_pending()  # the file's footer (normally done at the next episode or at exit)
+    return record, Path(runner.record.out_dir) / episode_filename(entry)
+
+
+@pytest.fixture(scope="module")
+def scripted(runner):
+    return _run(runner, ScriptedHelper(with_beliefs=True))
+
+
+def _rrd_verify(path: Path, footers: bool = True) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "rerun", "rrd", "verify", str(path)]
+    if not footers:
+        cmd += ["--check-footers", "false"]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+
+
+def _steps(rows: list[dict]) -> list[int]:
+    return [r["step"] for r in rows if not r.get("static")]
+
+
+def test_recording_has_the_entities_and_one_row_per_step(scripted):
+    record, path = scripted
+    assert record["error"] is None and record["length"] == 30  # KeepOpen(Microwave) blocks main
+    assert path.name == "k20_MakeBreakfast_open_s0_i2.rrd"
+    rows = read_rows(path)
+    for entity in ("/world", "/world/objects", "/world/agents", "/world/helper_view",
+                   "/world/kitchen/fixtures", "/log", "/metrics", "/goals", "/episode",
+                   "/timeline/goal/true", "/timeline/fixtures/Fridge_0/door",
+                   "/__properties/episode", "/__properties/result"):  # fmt: skip
+        assert entity in rows, sorted(rows)
+    steps = list(range(record["length"] + 1))  # 0 = after reset
+    for entity in ("/world/objects", "/world/agents", "/world/helper_view", "/metrics"):
+        assert _steps(rows[entity]) == steps, entity
+    actions = [r for r in rows["/log"] if r["TextLog:text"][0].startswith(("main:", "helper:"))]
+    assert len(actions) == 2 * record["length"]
+    # The static kitchen: one box per MJCF box geom, labelled by owner.
+    world = rows["/world"][0]
+    assert "Fridge_0" in world["Boxes3D:labels"] and "walls" in world["Boxes3D:labels"]
+    assert len(world["Boxes3D:centers"]) > 50
+    # Properties: the episode's identity and its result.
+    assert rows["/__properties/episode"][0]["task"] == ["MakeBreakfast"]
+    assert rows["/__properties/result"][0]["length"] == [30]
+
+
+def test_scripted_door_opening_and_helper_credit_at_the_right_step(scripted):
+    record, path = scripted
+    rows = read_rows(path)
+    door = [
+        (r["step"], r["StateChange:state"][0]) for r in rows["/timeline/fixtures/Fridge_0/door"]
+    ]
+    assert door == [(0, "closed"), (OPEN_AT, "open")]
+    log = [(r["step"], r["TextLog:text"][0]) for r in rows["/log"]]
+    assert any(s == OPEN_AT and t.startswith("helper: Open(Fridge_0) ok") for s, t in log)
+    credit = [
+        s for s, t in log
+        if t.startswith("goal 0 KeepOpen(Fridge_0) achieved, credited to helper (necessary)")
+    ]  # fmt: skip
+    assert credit == [OPEN_AT]
+    assert all(not t.startswith("helper: Open") for s, t in log if s != OPEN_AT)
+    # Goal counts (achieved, by helper, by helper necessary, by main, ...) step by step.
+    metrics = {r["step"]: r["Scalars:scalars"] for r in rows["/metrics"] if not r.get("static")}
+    assert metrics[OPEN_AT - 1][3] == 0 and metrics[OPEN_AT][3] == 1 and metrics[OPEN_AT][4] == 1
+    assert metrics[OPEN_AT][1] == pytest.approx(-0.12 * OPEN_AT + 20.0, abs=1e-4)  # the return
+    assert metrics[record["length"]][1] == pytest.approx(record["reward"], abs=1e-3)
+    # The fridge's door panel swings open in the 3D scene at that step, and only then.
+    fixtures = {r["step"]: r for r in rows["/world/kitchen/fixtures"] if not r.get("static")}
+    assert sorted(fixtures)[:2] == [0, OPEN_AT]  # logged at reset and when something changes
+    labels = next(r for r in rows["/world/kitchen/fixtures"] if r.get("static"))["Boxes3D:labels"]
+    i = labels.index("Fridge_0")
+    before, after = fixtures[0]["Boxes3D:centers"][i], fixtures[OPEN_AT]["Boxes3D:centers"][i]
+    assert np.linalg.norm(np.subtract(before, after)) > 0.1
+    # The truth lane shows the current goal moving on when the helper opened the fridge.
+    lane = [(r["step"], r["StateChange:state"][0]) for r in rows["/timeline/goal/true"]]
+    assert lane[:2] == [(0, "KeepOpen(Fridge_0)"), (OPEN_AT, "Get(Potato_0)")]
+
+
+def test_beliefs_are_logged_next_to_the_truth(scripted):
+    record, path = scripted
+    rows = read_rows(path)
+    steps = list(range(record["length"] + 1))
+    assert _steps(rows["/beliefs_now/goal"]) == steps
+    assert rows["/beliefs_now/goal"][0]["BarChart:values"] is not None
+    p_true = {r["step"]: r["Scalars:scalars"][0] for r in rows["/beliefs/goal/p_true"]}
+    assert p_true[0] == pytest.approx(0.7)  # the true current goal is KeepOpen(Fridge_0)
+    assert p_true[record["length"]] == pytest.approx(0.0)  # later goals are not in the beliefs
+    believed = [r["StateChange:state"][0] for r in rows["/timeline/goal/believed"]]
+    assert believed == ["KeepOpen(Fridge_0)"]  # constant beliefs: one state change
+    assert [r["StateChange:state"][0] for r in rows["/timeline/capability/true"]] == ["open"]
+    cap = {r["step"]: r["Scalars:scalars"][0] for r in rows["/beliefs/capability/p_true"]}
+    assert cap[0] == pytest.approx(0.6)
+    assert rows["/beliefs/confidence"][0]["Scalars:scalars"] == [0.5]
+    assert "/truth/capability" in rows
+
+
+def test_rrd_verify_passes_and_the_blueprint_file_is_written(scripted):
+    _, path = scripted
+    result = _rrd_verify(path)
+    assert result.returncode == 0 and "verified without error" in result.stdout + result.stderr
+    rbl = path.parent / "smart-help-bench.rbl"
+    assert rbl.is_file() and blueprint_count(rbl) == 1
+    assert _rrd_verify(rbl).returncode == 0
+
+
+def test_agent_without_beliefs_and_agent_error(runner):
+    record, path = _run(runner, ScriptedHelper(fail_at=OPEN_AT))
+    assert record["error"] and "scripted failure" in record["error"]
+    rows = read_rows(path)
+    assert not any(e.startswith("/beliefs") for e in rows)
+    errors = [r for r in rows["/log"] if r["TextLog:level"] == ["ERROR"]]
+    assert len(errors) == 1 and "scripted failure" in errors[0]["TextLog:text"][0]
+    assert _steps(rows["/world/objects"]) == list(range(OPEN_AT))  # steps 0 .. OPEN_AT - 1
+    assert _rrd_verify(path).returncode == 0
+
+
+def test_embedded_blueprint(tmp_path):
+    from benchmark.kitchens import load_kitchen
+    from benchmark.replay.recorder import EpisodeRecorder, finish_pending
+
+    entry = _entries()[EPISODE_INDEX]
+    rec = EpisodeRecorder(
+        tmp_path / "e.rrd", entry, mf.episode_of(entry), load_kitchen(KITCHEN), "x",
+        embed_blueprint=True,
+    )  # fmt: skip
+    rec.close(None)
+    finish_pending()
+    assert blueprint_count(tmp_path / "e.rrd") == 1
+    assert _rrd_verify(tmp_path / "e.rrd").returncode == 0
+
+
+def test_a_crash_keeps_what_was_written(tmp_path):
+    """A process that dies mid-episode (no close) leaves a readable file with the static scene
+    and every step sent so far (steps are sent every `FLUSH_EVERY` steps)."""
+    script = textwrap.dedent(f"""
+        import os, time, jax
+        from pathlib import Path
+        from benchmark.jaxcache import enable_compilation_cache
+        enable_compilation_cache(Path("~/.cache/smart-help-bench/jax-tests").expanduser())
+        from benchmark import manifest as mf
+        from benchmark.replay import open_recorder
+        from benchmark.replay.recorder import FLUSH_EVERY
+        from benchmark.world.env import SmartHelpEnv
+        entry = mf.load_manifest(check_kitchens=False)["episodes"][{EPISODE_INDEX}]
+        env = SmartHelpEnv([{KITCHEN}])
+        ep = mf.episode_of(entry)
+        state = env.reset(jax.random.key(0), env.episode(ep))
+        rec = open_recorder({str(tmp_path)!r}, entry, ep, env.kitchen({KITCHEN}), "wait")
+        rec.on_reset(state, None)
+        for _ in range(FLUSH_EVERY + 2):
+            prev, state = state, env.step(state, 0)
+            rec.on_step(prev, 0, state, None)
+        time.sleep(1.0)  # the file sink writes in the background
+        os._exit(3)  # a crash: no close, no footer
+    """)
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 3, result.stderr[-2000:]
+    path = next(tmp_path.glob("*.rrd"))
+    assert _rrd_verify(path).returncode != 0  # no footer ...
+    assert _rrd_verify(path, footers=False).returncode == 0  # ... but the data is sound
+    rows = read_rows(path)
+    from benchmark.replay.recorder import FLUSH_EVERY
+
+    assert "/world" in rows and "/episode" in rows
+    assert _steps(rows["/world/objects"]) == list(range(FLUSH_EVERY + 1))
+
+
+def test_physics_substeps_go_on_the_time_timeline(tmp_path):
+    from benchmark.kitchens import load_kitchen
+    from benchmark.replay.recorder import EpisodeRecorder, finish_pending
+
+    entry = _entries()[EPISODE_INDEX]
+    rec = EpisodeRecorder(
+        tmp_path / "p.rrd", entry, mf.episode_of(entry), load_kitchen(KITCHEN), "x"
+    )
+    for i in range(3):
+        rec.on_substep(0.01 * i, 1, {"Fridge_0/door": ([1.0, 2.0, 0.5 + i], [0, 0, 0, 1])})
+    rec.close(None)
+    finish_pending()
+    rows = read_rows(path := tmp_path / "p.rrd", timeline="time")
+    door = rows["/world/physics/Fridge_0_door"]
+    assert len(door) == 3 and [r["step"] for r in door] == [1, 1, 1]
+    assert [r["time"] for r in door] == sorted(r["time"] for r in door)
+    assert _rrd_verify(path).returncode == 0
+
+
+# ----------------------------------------------------------------------------- kernel mirrors
+
+
+def test_snapshot_and_object_positions_match_the_kernel():
+    import jax
+    import jax.numpy as jnp
+
+    from benchmark.replay.geometry import object_positions
+    from benchmark.replay.recorder import Snapshot
+    from benchmark.world.env import SmartHelpEnv
+    from benchmark.world.public import to_numpy
+    from benchmark.world.rules import Locate
+
+    entry = _entries()[10]  # ArrangeRoom, height: objects on plates and pans, carried
+    env = SmartHelpEnv([KITCHEN])
+    state = env.reset(jax.random.key(0), env.episode(mf.episode_of(entry)))
+    kitchen = env.kitchen(KITCHEN)
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        fast, slow = Snapshot.of(state), Snapshot._slow(state)
+        for name in Snapshot.__slots__:
+            assert np.array_equal(
+                np.asarray(getattr(fast, name)), np.asarray(getattr(slow, name))
+            ), name
+        world = to_numpy(state.world)
+        ours = object_positions(kitchen, world)
+        theirs = np.asarray(Locate(env.bank, state.episode, state.world, jnp.arange(48)).pos)
+        present = np.asarray(kitchen.entity_type) != 0
+        np.testing.assert_allclose(ours[present], theirs[present], atol=1e-5)
+        allowed = np.flatnonzero(np.asarray(state.obs.action_mask))
+        state = env.step(state, int(rng.choice(allowed)))
+
+
+# ----------------------------------------------------------------------------- the replay command
+
+
+def _cli(*args: str, env: dict | None = None):
+    from benchmark.cli import app
+
+    return CliRunner().invoke(app, ["replay", *args], env=env)
+
+
+def test_replay_command(scripted, monkeypatch, tmp_path):
+    _, path = scripted
+    folder = path.parent
+    result = _cli(str(folder), "--print-command")
+    assert result.exit_code == 0, result.output
+    assert str(path) in result.output and "smart-help-bench.rbl" in result.output
+    result = _cli(str(path), "--web", "--port", "9123", "--print-command")
+    assert "--web-viewer" in result.output and "9123" in result.output
+    # Headless: say how to open the files, do not fail.
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = _cli(str(folder))
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert "no display" in text and "--web" in text and f"rerun {folder}/*.rrd" in text
+    # User mistakes: one line, status 2.
+    (tmp_path / "notes.txt").write_text("x")
+    for bad, needle in (
+        (folder / "missing.rrd", "does not exist"),
+        (tmp_path, "no .rrd"),
+        (tmp_path / "notes.txt", "not a rerun recording"),
+    ):
+        result = _cli(str(bad))
+        text = " ".join(result.output.split())
+        assert result.exit_code == 2 and needle in text and "Traceback" not in text, text
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_replay_web_serves_the_viewer(scripted):
+    _, path = scripted
+    port, grpc = _free_port(), _free_port()
+    exe = shutil.which("benchmark") or pytest.skip("the benchmark command is not installed")
+    cmd = [exe, "replay", str(path), "--web", "--port", str(port), "--grpc-port", str(grpc)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=os.environ)
+    try:
+        deadline = time.time() + 60
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
+                    assert r.status == 200 and b"rerun" in r.read().lower()
+                    break
+            except OSError:
+                assert proc.poll() is None, proc.stdout.read().decode()[-2000:]
+                assert time.time() < deadline, "the web viewer did not come up"
+                time.sleep(0.5)
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
