@@ -317,6 +317,7 @@ def submit_baselines(
         list[str] | None,
         typer.Option(help="an environment variable the workers may see (e.g. OPENAI_API_KEY)"),
     ] = None,
+    worker_user: Annotated[str | None, typer.Option(help="run the workers as this user")] = None,
     db: DbOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
@@ -342,10 +343,10 @@ def submit_baselines(
             err.print(f"{agent_name}: already on the board as #{old} (--force re-runs it)")
             continue
         resume = store.latest_running(agent_name) is not None
-        agent = _guard(probe, sub, limits, None, tuple(pass_env or ()))
+        agent = _guard(probe, sub, limits, worker_user, tuple(pass_env or ()))
         try:
             sub_id = _run(store, sub, plan, agent_name, "smart-help-bench (built-in)", None,
-                          backend, limits, resume, True, None, tuple(pass_env or ()), agent, quiet)  # fmt: skip
+                          backend, limits, resume, True, worker_user, tuple(pass_env or ()), agent, quiet)  # fmt: skip
         finally:
             if agent is not None:
                 agent.close()

@@ -396,7 +396,11 @@ class SandboxedAgent:
         if self.user:
             import pwd
 
-            pw = pwd.getpwnam(self.user)
+            try:
+                pw = pwd.getpwnam(self.user)
+            except KeyError:
+                self.close()
+                raise SubmissionError(f"--worker-user {self.user!r}: no such user") from None
             for path in [self._dir, *self._dir.rglob("*")]:
                 os.chown(path, pw.pw_uid, pw.pw_gid)
             kwargs.update(user=pw.pw_uid, group=pw.pw_gid, extra_groups=[])
@@ -411,6 +415,11 @@ class SandboxedAgent:
                 stdout=self._log, stderr=self._log, pass_fds=(to_r, from_w),
                 start_new_session=True, **kwargs,
             )  # fmt: skip
+        except OSError as e:
+            os.close(to_w)
+            os.close(from_r)
+            self.close()
+            raise SubmissionError(f"cannot start the worker: {e}") from None
         finally:
             os.close(to_r)
             os.close(from_w)

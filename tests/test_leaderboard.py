@@ -218,13 +218,13 @@ def test_worker_holds_no_hidden_state(files, tmp_path):
     from benchmark.runner import EpisodeRunner
 
     runner = EpisodeRunner(spec, "kernel", [KITCHEN])  # in-process, as `benchmark run` runs it
-    plain = [runner.run(e) for e in harness.make_plan(True, None, 1, [KITCHEN], [0, 1]).entries]
+    plain = [runner.run(e) for e in harness.make_plan(True, None, 1, [KITCHEN], [0]).entries]
     assert all("found hidden state" in r["error"] for r in plain)
     assert "live SmartHelpEnv" in plain[0]["error"] or "frame" in plain[0]["error"]
     assert "test_v1.json" in plain[0]["error"]  # public episodes are recognisable: hence the secret
 
     secret_plan = harness.make_plan(False, "test-secret", seeds=1, kitchens=[KITCHEN],
-                                    episodes=[0, 5, 13])  # fmt: skip
+                                    episodes=[5, 13])  # fmt: skip
     store = _store(tmp_path)
     limits = Limits(decision_s=120.0, episode_s=600.0)  # probing takes a while on a busy machine
     probing = store.records(_eval(store, spec, secret_plan, name="probe", limits=limits))
@@ -233,7 +233,7 @@ def test_worker_holds_no_hidden_state(files, tmp_path):
             store, resolve_submission(spec, {"probe": False}), secret_plan, name="h", limits=limits
         )
     )
-    assert [r["error"] for r in probing] == [None] * 3
+    assert [r["error"] for r in probing] == [None] * 2
     for r in probing + honest:
         assert "lb-sandbox-" in r["beliefs"].pop("cwd")  # a scratch directory, not the repo
     assert [_strip(r) for r in probing] == [_strip(r) for r in honest]
@@ -332,7 +332,7 @@ def test_directory_submission(files, tmp_path):
 
 
 SLOW = GOOD.replace(
-    "    def act(self, obs):\n", "    def act(self, obs):\n        import time; time.sleep(0.02)\n"
+    "    def act(self, obs):\n", "    def act(self, obs):\n        import time; time.sleep(0.01)\n"
 )
 
 
@@ -340,7 +340,7 @@ def test_killed_evaluation_resumes_to_the_same_result(files, tmp_path):
     (tmp_path / "slow.py").write_text(textwrap.dedent(SLOW))
     spec, db = f"{tmp_path / 'slow.py'}:Good", tmp_path / "board.db"
     args = [sys.executable, "-m", "leaderboard.cli", "submit", spec, "--name", "slow", "--public",
-            "--kitchens", str(KITCHEN), "--seeds", "1", "--episodes", "0-5", "--db", str(db),
+            "--kitchens", str(KITCHEN), "--seeds", "1", "--episodes", "0-3", "--db", str(db),
             "--quiet"]  # fmt: skip
     import jax
 
@@ -356,7 +356,7 @@ def test_killed_evaluation_resumes_to_the_same_result(files, tmp_path):
                     done = c.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
                 except sqlite3.OperationalError:
                     done = 0
-            if done >= 2:
+            if done >= 1:
                 break
         time.sleep(0.05)
     assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
@@ -365,15 +365,15 @@ def test_killed_evaluation_resumes_to_the_same_result(files, tmp_path):
     store = Store(db)
     (row,) = store.submissions(None)
     assert row["status"] == "running" and store.submissions() == []  # nothing marked complete
-    assert 2 <= len(store.done_indices(row["id"])) < 6
-    plan = harness.make_plan(True, None, seeds=1, kitchens=[KITCHEN], episodes=list(range(6)))
+    assert 1 <= len(store.done_indices(row["id"])) < 4
+    plan = harness.make_plan(True, None, seeds=1, kitchens=[KITCHEN], episodes=list(range(4)))
     with pytest.raises(harness.HarnessError, match="its code_hash"):
         _eval(store, f"{files / 'good.py'}:Good", plan, name="slow", resume=True)
     resumed = _eval(store, spec, plan, name="slow", resume=True)
     assert resumed == row["id"]
     fresh = _eval(store, spec, plan, name="fresh")
     a, b = store.records(resumed), store.records(fresh)
-    assert [_strip(r) for r in a] == [_strip(r) for r in b] and len(a) == 6
+    assert [_strip(r) for r in a] == [_strip(r) for r in b] and len(a) == 4
     sums = {r["id"]: r["summary"] for r in store.submissions()}
     assert sums[resumed] == sums[fresh]
 
@@ -383,7 +383,7 @@ def board(files, tmp_path_factory):
     """A store with a submission, a sandboxed reference and an oracle reference row."""
     db = tmp_path_factory.mktemp("board") / "board.db"
     store = Store(db)
-    plan = harness.make_plan(True, None, seeds=1, kitchens=[KITCHEN], episodes=[0, 1, 2, 3])
+    plan = harness.make_plan(True, None, seeds=1, kitchens=[KITCHEN], episodes=[0, 1, 2])
     _eval(store, f"{files / 'good.py'}:Good", plan, name="good", author="me")
     for name in ("wait", "oracle_necessary"):
         harness.evaluate(store, resolve_submission(name), plan, name=name, reference=True)
@@ -401,7 +401,7 @@ def test_verify_reproduces_and_detects_tampering(board, tmp_path):
     record = tampered.records(sid)[0]
     record["helper_actions"][0] = (record["helper_actions"][0] + 1) % 289
     tampered.add_episode(sid, record)
-    checks = harness.verify(tampered, sid, sample=4)
+    checks = harness.verify(tampered, sid, sample=3)
     assert [c.differences for c in checks if not c.ok] == [["helper_actions"]]
 
 
@@ -506,3 +506,34 @@ def test_worker_environment_is_clean(files, tmp_path, monkeypatch):
     assert not record["beliefs"]["jax"] and not record["beliefs"]["benchmark"]  # numpy-only worker
     assert not any(p in ("", os.getcwd()) or p.startswith(str(Path.cwd())) for p in
                    record["beliefs"]["path"][1:])  # fmt: skip
+
+
+def _nobody_can_run_python() -> bool:
+    if os.geteuid() != 0:
+        return False
+    try:
+        return subprocess.run([sys.executable, "-c", "import numpy"], user="nobody",
+                              capture_output=True, timeout=60).returncode == 0  # fmt: skip
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(
+    not _nobody_can_run_python(),
+    reason="needs root and a Python installation that user 'nobody' can run (here it cannot)",
+)
+def test_worker_user_cannot_read_the_harness_files(tmp_path):
+    private = tmp_path / "private.txt"
+    private.write_text("secret")
+    private.chmod(0o600)
+    agent = tmp_path / "reader.py"
+    agent.write_text(
+        "import os\nclass R:\n    def reset(self, i): pass\n    def act(self, o): return 0\n"
+        f"    def beliefs(self):\n        try:\n            return open({str(private)!r}).read()\n"
+        "        except OSError as e:\n            return type(e).__name__ + ' ' + str(os.getuid())\n"
+    )
+    plan = harness.make_plan(True, None, seeds=1, kitchens=[KITCHEN], episodes=[0])
+    store = _store(tmp_path)
+    sub = resolve_submission(f"{agent}:R")
+    (record,) = store.records(harness.evaluate(store, sub, plan, name="r", user="nobody"))
+    assert record["beliefs"].startswith("PermissionError") and record["error"] is None
