@@ -39,6 +39,10 @@ def train_policy_cmd(
         Path | None,
         typer.Option("--checkpoint", help="also copy the final policy checkpoint to this path"),
     ] = None,
+    max_minutes: Annotated[
+        float | None,
+        typer.Option("--max-minutes", min=0.01, help="cap the training wall-clock of this run"),
+    ] = None,
     progress: Annotated[
         bool, typer.Option("--progress/--no-progress", help="show a progress bar")
     ] = True,
@@ -50,7 +54,7 @@ def train_policy_cmd(
     try:
         path = train(
             config, out, resume=resume, n_envs=n_envs, updates_scale=updates_scale,
-            checkpoint=checkpoint, progress=progress,
+            checkpoint=checkpoint, max_minutes=max_minutes, progress=progress,
             log=lambda m: err.print(m, highlight=False),
         )  # fmt: skip
     except ConfigError as e:

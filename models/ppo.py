@@ -148,9 +148,7 @@ def pad_frame(obs):
         helper=z.helper.replace(
             held_slot=m1(obs.helper.held_slot), last_target=m1(obs.helper.last_target)
         ),
-        main=z.main.replace(
-            held_slot=m1(obs.main.held_slot), last_target=m1(obs.main.last_target)
-        ),
+        main=z.main.replace(held_slot=m1(obs.main.held_slot), last_target=m1(obs.main.last_target)),
     )
 
 
@@ -313,9 +311,24 @@ class PPO:
         carry, logits, value = self.policy.apply(params, carry, f, opp, start)
         return f, opp, carry, window, valid, logits, value
 
-    def _update(self, rs: RunnerState, bank, pool, opp_params, *, ppo: PPOConfig):
+    def rollout(self, rs: RunnerState, ppo: PPOConfig):
+        """Jitted rollout alone: (state, trajectory [T, B], initial LSTM state, last value)."""
+        fn = jax.jit(functools.partial(self._rollout, ppo=ppo))
+        return fn(rs, self.bank, self.pool, self.opponent_params)
+
+    def sequence_outputs(self, params, traj: Transition, carry0):
+        """Re-scan the policy over a trajectory's steps from `carry0` with its `start` flags:
+        (logits, values) [T, B, ...] (what the PPO loss differentiates)."""
+
+        def scan_fn(c, x):
+            f, opp, start = x
+            c, logits, value = self.policy.apply(params, c, f, opp, start)
+            return c, (logits, value)
+
+        return jax.lax.scan(scan_fn, carry0, (traj.feats, traj.opp, traj.start))[1]
+
+    def _rollout(self, rs: RunnerState, bank, pool, opp_params, *, ppo: PPOConfig):
         cfg = self._env_cfg(ppo)
-        tx = make_optimizer(ppo)
         B, T = ppo.n_envs, ppo.n_steps
         step_env = jax.vmap(lambda s, a, k: pool_step(bank, cfg, pool, s, a, k))
 
@@ -342,12 +355,19 @@ class PPO:
             )  # fmt: skip
             return r, tr
 
-        key, k_roll, k_upd = jax.random.split(rs.key, 3)
+        key, k_roll = jax.random.split(rs.key)
         carry0 = rs.carry
         rs, traj = jax.lax.scan(env_step, rs, jax.random.split(k_roll, T))
         *_, last_value = self._policy_step(
             rs.params, opp_params, rs.carry, rs.window, rs.valid, rs.start, rs.env.obs
         )
+        return rs.replace(key=key), traj, carry0, last_value
+
+    def _update(self, rs: RunnerState, bank, pool, opp_params, *, ppo: PPOConfig):
+        tx = make_optimizer(ppo)
+        B = ppo.n_envs
+        rs, traj, carry0, last_value = self._rollout(rs, bank, pool, opp_params, ppo=ppo)
+        key, k_upd = jax.random.split(rs.key)
 
         # GAE (rewards scaled for learning).
         def gae_step(carry, x):
@@ -367,12 +387,7 @@ class PPO:
         targets = adv + traj.value
 
         def loss_fn(params, mb, c0, mb_adv, mb_targets):
-            def scan_fn(c, x):
-                f, opp, start = x
-                c, logits, value = self.policy.apply(params, c, f, opp, start)
-                return c, (logits, value)
-
-            _, (logits, value) = jax.lax.scan(scan_fn, c0, (mb.feats, mb.opp, mb.start))
+            logits, value = self.sequence_outputs(params, mb, c0)
             logp_all = jax.nn.log_softmax(logits)
             logp = jnp.take_along_axis(logp_all, mb.action[..., None], -1)[..., 0]
             entropy = -jnp.sum(jnp.exp(logp_all) * logp_all, -1).mean()

@@ -286,19 +286,22 @@ def train(
     n_envs: int | None = None,
     updates_scale: float = 1.0,
     checkpoint: str | Path | None = None,
+    max_minutes: float | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> Path:
     """Train the config's phases; returns the inference checkpoint path (`<out>/<name>/`).
 
     `n_envs` and `updates_scale` shrink a run (CPU smoke runs); they are recorded in the outputs.
-    `checkpoint` also copies the final inference checkpoint there (e.g. models/checkpoints/)."""
+    `checkpoint` also copies the final inference checkpoint there (e.g. models/checkpoints/).
+    `max_minutes` caps this run's training wall-clock (its own phases; a phase cut short is
+    recorded in the curve and the checkpoint's metadata, and the next phase still runs)."""
     cfg = load_config(config_path)
     out_root = Path(out_root)
     name = cfg["name"]
     out = out_root / name
     out.mkdir(parents=True, exist_ok=True)
-    overrides = {"n_envs": n_envs, "updates_scale": updates_scale}
+    overrides = {"n_envs": n_envs, "updates_scale": updates_scale, "max_minutes": max_minutes}
     phases = []
     for ph in cfg["phases"]:
         p = phase_ppo(cfg, ph)
@@ -323,7 +326,7 @@ def train(
     init_note = None
     if cfg["init_from"]:
         kw = {"resume": resume, "n_envs": n_envs, "updates_scale": updates_scale,
-              "progress": progress, "log": log}  # fmt: skip
+              "max_minutes": max_minutes, "progress": progress, "log": log}  # fmt: skip
         ckpt = _resolve_init(cfg, out_root, kw)
         _, init_params, _ = read_policy(ckpt)
         init_note = str(ckpt)
@@ -357,11 +360,17 @@ def train(
 
     t0 = time.perf_counter() - prog["wall_s"]
     total = sum(p.updates for _, p in phases)
+    cut: dict[str, int] = dict(prog.get("cut", {}))
+    # Time budget per phase, in proportion to its configured updates (the whole run's budget).
+    budget = [
+        (max_minutes * 60 * p.updates / total if max_minutes else float("inf")) for _, p in phases
+    ]
     bar = _progress(progress)
     with bar:
         task = bar.add_task(name, total=total, completed=prog["total_update"], info="")
         for pi in range(prog["phase"], len(phases)):
             pname, ppo = phases[pi]
+            t_phase = time.perf_counter() - prog.get("phase_wall_s", 0.0)
             if prog["update"] == 0:
                 rs = rs.replace(opt_state=set_lr(rs.opt_state, ppo.lr))
                 if pi > 0 and phases[pi - 1][1].n_envs != ppo.n_envs:
@@ -377,12 +386,22 @@ def train(
                                               ("total_update", "env_steps", "wall_s")}})  # fmt: skip
                 bar.update(task, advance=1, info=(f"{pname} R {m['return']:6.1f} SR "
                            f"{m['success']:.2f} HN {m['hn']:.2f} unn {m['unnecessary_goals']:.2f}"))  # fmt: skip
-                if (u + 1) % int(cfg["checkpoint_every"]) == 0 or u + 1 == ppo.updates:
-                    if u + 1 == ppo.updates:
-                        prog["phase"], prog["update"] = pi + 1, 0
+                prog["phase_wall_s"] = time.perf_counter() - t_phase
+                over = prog["phase_wall_s"] > budget[pi] and u + 1 < ppo.updates
+                if over:
+                    cut[pname] = u + 1
+                    prog["cut"] = cut
+                    log(f"{name}: {pname} stopped by the time limit after {u + 1} updates")
+                    bar.update(task, advance=ppo.updates - u - 1)
+                last = u + 1 == ppo.updates or over
+                if (u + 1) % int(cfg["checkpoint_every"]) == 0 or last:
+                    if last:
+                        prog["phase"], prog["update"], prog["phase_wall_s"] = pi + 1, 0, 0.0
                     _save_state(state_path, rs, prog)
                     _write_csv(csv_path, rows)
-            prog["phase"], prog["update"] = pi + 1, 0
+                if over:
+                    break
+            prog["phase"], prog["update"], prog["phase_wall_s"] = pi + 1, 0, 0.0
     _write_csv(csv_path, rows)
     plot_curve(csv_path, out / "curve.png", title=name)
     meta = {
@@ -391,6 +410,7 @@ def train(
         "train_wall_s": round(prog["wall_s"], 1),
         "init_from": init_note,
         "overrides": overrides,
+        "phases_cut_by_time_limit": cut,
         "device": str(jax.devices()[0].device_kind),
         "final": rows[-1] if rows else None,
     }

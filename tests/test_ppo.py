@@ -1,0 +1,187 @@
+"""PPO and the learned helpers: learning on a tiny kernel task, LSTM state at episode boundaries,
+the opponent window, checkpoint round trips, the frozen opponent model, and the shipped `ours`."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from benchmark.world.env import SmartHelpEnv
+from benchmark.world.episodes import make_episode
+from models import train_policy as TP
+from models.features import observation_features
+from models.policy import HelpPolicy, PolicyConfig, zero_carry
+from models.ppo import PPO, PPOConfig, empty_window, push_window
+from tests.toy_kitchen import toy_kitchen
+
+TINY = PolicyConfig(core="lstm", hidden=32, slot_width=16, type_embed=8)
+TINY_OPP = {"embed": 4, "width": 16, "obj_layers": 1, "obj_heads": 2, "obj_mlp": 16, "agent": 8,
+            "state": 16, "time_layers": 1, "time_heads": 2, "time_mlp": 16, "head": 16}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def toy_env():
+    """The toy kitchen and a pool where the person cannot switch the microwave on (MakeBreakfast:
+    KeepOn(Microwave) is necessary, and only the helper can achieve it)."""
+    k = toy_kitchen()
+    env = SmartHelpEnv([k])
+    eps = [make_episode(k, "MakeBreakfast", "toggle_on", seed=s) for s in range(16)]
+    return env, env.episode(eps)
+
+
+def test_ppo_learns_a_tiny_kernel_task(toy_env) -> None:
+    env, pool = toy_env
+    ppo = PPOConfig(n_envs=32, n_steps=16, epochs=2, minibatches=2, lr=3e-3, ent_coef=0.003,
+                    lambda_e=1.0)  # fmt: skip
+    algo = PPO(env.bank, pool, PolicyConfig(core="mlp", hidden=64, slot_width=32, type_embed=8))
+    rs = algo.init(jax.random.key(0), ppo)
+    rewards = []
+    for _ in range(20):
+        rs, m = algo.update(rs, ppo)
+        rewards.append(float(m["reward_per_step"]))  # over all rollout steps: unbiased
+    first, last = np.mean(rewards[:3]), np.mean(rewards[-3:])
+    # The untrained helper switches the microwave on only by chance (about half the episodes end
+    # at the step limit: reward per step near 0); the trained one does it at the right moment
+    # (+20 and the task done within a few steps, many episodes per rollout).
+    assert first < 0.6, rewards
+    assert last > 1.5, rewards
+
+
+def test_lstm_state_resets_at_episode_start() -> None:
+    env = SmartHelpEnv([toy_kitchen()])
+    ep = env.episode(make_episode(toy_kitchen(), "MakeBreakfast", "open", seed=0))
+    obs = jax.tree_util.tree_map(lambda x: x[None], env.reset(jax.random.key(0), ep).obs)
+    f = observation_features(obs)
+    policy = HelpPolicy(TINY)
+    params = policy.init(jax.random.key(1), zero_carry(TINY, 1), f, None, jnp.ones(1, bool))
+    junk = (jnp.full((1, 32), 3.0), jnp.full((1, 32), -2.0))
+    c_start, logits_start, v_start = policy.apply(params, junk, f, None, jnp.ones(1, bool))
+    c_zero, logits_zero, v_zero = policy.apply(
+        params, zero_carry(TINY, 1), f, None, jnp.ones(1, bool)
+    )
+    np.testing.assert_allclose(logits_start, logits_zero, atol=1e-6)
+    np.testing.assert_allclose(c_start[1], c_zero[1], atol=1e-6)
+    _, logits_cont, _ = policy.apply(params, junk, f, None, jnp.zeros(1, bool))
+    assert not np.allclose(logits_cont, logits_zero, atol=1e-4)  # memory is used mid-episode
+
+
+def test_rollout_rescan_matches_across_episode_boundaries(toy_env) -> None:
+    """The update's re-scan from the rollout's initial LSTM state, with the stored start flags,
+    reproduces the rollout's log-probabilities and values exactly, across episode ends."""
+    env, pool = toy_env
+    ppo = PPOConfig(n_envs=4, n_steps=40, minibatches=1)  # 40 > 30 steps: every env restarts
+    algo = PPO(env.bank, pool, TINY)
+    rs = algo.init(jax.random.key(2), ppo)
+    rs, traj, carry0, _ = algo.rollout(rs, ppo)
+    assert np.asarray(traj.start[1:]).any(axis=0).all()  # a boundary inside each env's sequence
+    np.testing.assert_array_equal(np.asarray(traj.start[1:]), np.asarray(traj.done[:-1]))
+    logits, values = jax.jit(algo.sequence_outputs)(rs.params, traj, carry0)
+    logp = jnp.take_along_axis(jax.nn.log_softmax(logits), traj.action[..., None], -1)[..., 0]
+    np.testing.assert_allclose(logp, traj.logp, atol=1e-4)
+    np.testing.assert_allclose(values, traj.value, atol=1e-4)
+
+
+def test_window_push_and_clear() -> None:
+    env = SmartHelpEnv([toy_kitchen()])
+    ep = env.episode(make_episode(toy_kitchen(), "MakeCoffee", "height", seed=0))
+    s = env.reset(jax.random.key(0), ep)
+    obs = jax.tree_util.tree_map(lambda x: x[None], s.obs)
+    window, valid = empty_window(obs)
+    assert window.step.shape == (1, 5) and not valid.any()
+    for t in range(7):
+        o = obs.replace(step=jnp.asarray([t], jnp.int32))
+        window, valid = push_window(window, valid, o, jnp.asarray([t == 0]))
+    np.testing.assert_array_equal(window.step[0], [2, 3, 4, 5, 6])  # oldest first
+    assert valid.all()
+    window, valid = push_window(window, valid, obs, jnp.asarray([True]))  # a new episode
+    np.testing.assert_array_equal(valid[0], [False] * 4 + [True])
+    assert (window.parent_slot[0, :4] == -1).all() and (window.main.held_slot[0, :4] == -1).all()
+
+
+def test_policy_checkpoint_round_trip(tmp_path, toy_env) -> None:
+    env, pool = toy_env
+    ppo = PPOConfig(n_envs=4, n_steps=4, minibatches=1, epochs=1)
+    algo = PPO(env.bank, pool, TINY)
+    rs = algo.init(jax.random.key(3), ppo)
+    rs, _ = algo.update(rs, ppo)
+    cfg = {"name": "t", "policy": {"core": "lstm", "hidden": 32, "slot_width": 16,
+                                   "type_embed": 8}, "opponent": None}  # fmt: skip
+    path = TP.save_policy(tmp_path / "p.msgpack", cfg, rs.params, {"note": 1})
+    cfg2, params2, meta = TP.read_policy(path)
+    assert cfg2 == cfg and meta == {"note": 1}
+    for a, b in zip(
+        jax.tree_util.tree_leaves(rs.params), jax.tree_util.tree_leaves(params2), strict=True
+    ):
+        np.testing.assert_allclose(a, b, rtol=2e-3, atol=1e-4)  # stored as float16
+    # The resumable state is exact (float32, optimizer and RNG included).
+    TP._save_state(tmp_path / "s.msgpack", rs, {"phase": 0, "update": 1})
+    fresh = algo.init(jax.random.key(9), ppo)
+    back, prog = TP._load_state(tmp_path / "s.msgpack", fresh)
+    assert prog == {"phase": 0, "update": 1}
+    same = jax.tree_util.tree_map(lambda a, b: bool(jnp.all(a == b)), rs.opt_state, back.opt_state)
+    assert all(jax.tree_util.tree_leaves(same))
+    assert jnp.all(jax.random.key_data(back.key) == jax.random.key_data(rs.key))
+    (tmp_path / "bad.msgpack").write_bytes(b"not msgpack")
+    with pytest.raises(TP.ConfigError, match="corrupt|unreadable"):
+        TP.read_policy(tmp_path / "bad.msgpack")
+
+
+def test_opponent_model_stays_frozen(toy_env) -> None:
+    env, pool = toy_env
+    spec, opp_params = TP.make_opponent({"init": {"seed": 0, "config": TINY_OPP}})
+    before = jax.tree_util.tree_map(np.array, opp_params)
+    ppo = PPOConfig(n_envs=4, n_steps=6, minibatches=1, epochs=1, lr=1e-2)
+    algo = PPO(env.bank, pool, TINY, spec, opp_params)
+    rs = algo.init(jax.random.key(4), ppo)
+    p0 = jax.tree_util.tree_map(np.array, rs.params)
+    for _ in range(2):
+        rs, m = algo.update(rs, ppo)
+    assert np.isfinite(float(m["policy_loss"]))
+    moved = jax.tree_util.tree_map(lambda a, b: not np.allclose(a, b), p0, rs.params)
+    assert any(jax.tree_util.tree_leaves(moved))  # the policy learned
+    same = jax.tree_util.tree_map(lambda a, b: np.array_equal(a, b), before, algo.opponent_params)
+    assert all(jax.tree_util.tree_leaves(same))  # the opponent model did not
+    # The policy's opponent input carries no gradient back into the opponent model.
+    w, v = empty_window(jax.tree_util.tree_map(lambda x: x[:1], rs.env.obs))
+    g = jax.grad(lambda p: jnp.sum(spec.apply(p, w, v.at[:, -1].set(True))[0]))(opp_params)
+    from models.ppo import opponent_features
+
+    g_stop = jax.grad(lambda p: jnp.sum(opponent_features(spec, p, w, v.at[:, -1].set(True))))(
+        opp_params
+    )
+    assert any(float(jnp.abs(x).sum()) > 0 for x in jax.tree_util.tree_leaves(g))
+    assert all(float(jnp.abs(x).sum()) == 0 for x in jax.tree_util.tree_leaves(g_stop))
+
+
+def test_config_errors(tmp_path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"name": "x", "policy": {}, "ppo": {}, "phases": [{}],
+                               "kitchens": "18-21"}))  # fmt: skip
+    with pytest.raises(TP.ConfigError, match="test kitchens"):
+        TP.load_config(bad)
+    bad.write_text(
+        json.dumps({"name": "x", "policy": {}, "ppo": {"lr": 1}, "phases": [{"lrr": 1}]})
+    )
+    with pytest.raises(TP.ConfigError, match="unknown PPO settings"):
+        TP.load_config(bad)
+    with pytest.raises(TP.ConfigError, match="not found"):
+        TP.load_config(tmp_path / "missing.json")
+    for path in sorted(TP.CONFIG_DIR.glob("*.json")):  # every shipped config is valid
+        cfg = TP.load_config(path)
+        assert cfg["name"] == path.stem and max(cfg["kitchens"]) < 20
+
+
+def test_ours_runs_with_the_shipped_checkpoint(tmp_path) -> None:
+    from benchmark.manifest import load_manifest
+    from benchmark.runner import EpisodeRunner
+
+    entries = load_manifest()["episodes"][:2]
+    runner = EpisodeRunner("ours", kitchens=[e["kitchen"] for e in entries])
+    for e in entries:
+        rec = runner.run(e)
+        assert rec["error"] is None, rec["error"]
+        assert 1 <= rec["length"] <= 30 and len(rec["helper_actions"]) == rec["length"]
