@@ -253,7 +253,7 @@ def test_planner_agents_run_an_episode(entries, agent, task, ctype):
     assert rec["error"] is None
     assert rec["oracle"] == (agent == "mcts_tg")
     assert len(rec["helper_actions"]) == rec["length"]
-    assert rec["beliefs"]["predictor"] == "bip" if agent != "bip" else "goal_top" in rec["beliefs"]
+    assert rec["beliefs"]["predictor"] == "bip"
     if agent in ("bip", "mcts_tg"):  # these finish the short MakeCoffee episodes with help
         assert rec["success"] and rec["helper_necessary_goals"] == rec["helper_goals"] > 0
 
@@ -265,3 +265,20 @@ def test_planner_agents_are_registered_and_validate_args():
         make_agent("mcts", p_sample=2.0)
     with pytest.raises(Exception, match="unknown predictor"):
         make_agent("mcts", predictor="nope")
+    make_agent("bip", predictor="bip")  # a table-wide --agent-arg predictor=bip is accepted
+    with pytest.raises(Exception, match="own predictor"):
+        make_agent("bip", predictor="om")
+
+
+def test_evaluate_predictor_reports_accuracy(entries):
+    from agents.planners.evaluate import evaluate_predictor
+
+    chosen = [
+        _entry(entries, "MakeCoffee", "toggle_on"),
+        _entry(entries, "MakeBreakfast", "height"),
+    ]
+    out = evaluate_predictor(lambda: predictors.make_predictor("bip"), chosen, helper="wait")
+    assert out["episodes"] == 2 and out["states"] > 0
+    assert 0.0 <= out["goal_accuracy"] <= 1.0 and out["states_main_visible"] <= out["states"]
+    # The waiting helper faces the main agent, whose goals BIP then tracks most of the time.
+    assert out["goal_accuracy_main_visible"] > 0.5

@@ -317,7 +317,13 @@ class BIPHelper(Helper):
 
     name = "bip"
 
-    def __init__(self, seed: int = 0, threshold: float = 0.5, kitchen=None):
+    def __init__(self, seed: int = 0, threshold: float = 0.5, predictor: str = "bip", kitchen=None):
+        if predictor != "bip":
+            raise ValueError(
+                f"the bip helper uses its own predictor (predictor=bip), got {predictor!r}"
+            )
+        if not 0.0 <= float(threshold) < 1.0:
+            raise ValueError(f"threshold must be in [0, 1), got {threshold}")
         self.seed = int(seed)
         self.threshold = float(threshold)
         self.predictor = BIPPredictor(kitchen=kitchen)
@@ -330,6 +336,11 @@ class BIPHelper(Helper):
         self.n_help = 0
 
     def act(self, observation: Any) -> int:
+        from agents.planners.mcts import FailureMemory
+
+        if int(observation.step) == 0 or not hasattr(self, "failures"):
+            self.failures = FailureMemory()
+        self.failures.observe(observation)
         pr = self.predictor
         pr.update(observation)
         goal, _ = pr.map_goal()
@@ -339,6 +350,8 @@ class BIPHelper(Helper):
         w = pr.belief.world()
         ep = model.plan_episode(pr.kitchen.entity_type, goal, CAPS[0])
         a = int(_rule(pr.bank, ep, w, jnp.asarray(goal, jnp.int32)))
+        if self.failures.banned()[a]:
+            a = 0  # it kept failing: the belief is wrong about something; wait and look
         self.n_help += int(a != 0)
         return a
 

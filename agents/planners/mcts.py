@@ -38,6 +38,42 @@ from agents.planners.search import SearchConfig, candidate_actions, run_search
 from benchmark.world import types as T
 
 
+class FailureMemory:
+    """The helper's memory of its own failed actions. The belief cannot always explain a failure
+    (e.g. a pot that is really inside a closed, unseen cabinet), so an action that failed `limit`
+    times in a row is banned from the root for `ban_steps` steps. Its own last action and success
+    are in every observation (`helper.last_verb/last_target/last_success`)."""
+
+    def __init__(self, limit: int = 2, ban_steps: int = 5):
+        self.limit, self.ban_steps = limit, ban_steps
+        self.failed = -1  # the action of the current failure streak
+        self.streak = 0
+        self.until: dict[int, int] = {}
+        self.step = 0
+        self.n_banned = 0
+
+    def observe(self, obs: Any) -> None:
+        self.step = int(obs.step)
+        h = obs.helper
+        verb = int(h.last_verb)
+        a = 0 if verb == T.WAIT else T.action_index(verb, max(int(h.last_target), 0))
+        if a == 0 or bool(h.last_success):
+            self.failed, self.streak = -1, 0
+            return
+        self.streak = self.streak + 1 if a == self.failed else 1
+        self.failed = a
+        if self.streak >= self.limit:
+            self.until[a] = self.step + self.ban_steps
+            self.n_banned += 1
+            self.failed, self.streak = -1, 0
+
+    def banned(self) -> np.ndarray:
+        out = np.zeros(T.N_ACTIONS, bool)
+        for a, until in self.until.items():
+            out[a] = self.step < until
+        return out
+
+
 class _MCTSBase:
     """Shared machinery; subclasses define `choose_goal`."""
 
@@ -88,6 +124,7 @@ class _MCTSBase:
         self.goal = None
         self.n_searches = 0
         self.last_visits: list[tuple[str, int]] = []
+        self.failures = FailureMemory()
 
     def choose_goal(self, observation: Any, world: Any) -> tuple[int, int, int] | None:
         raise NotImplementedError
@@ -96,17 +133,19 @@ class _MCTSBase:
         return predictors.capability_vector(self.predictor.capability_estimate())
 
     def plan(self, observation: Any, world: Any = None) -> int:
+        self.failures.observe(observation)
         self.predictor.update(observation)
         if self._own_belief:
             self.belief.update(observation)
         goal = self.choose_goal(observation, world)
         self.goal = goal
-        if goal is None:
-            return 0
+        if goal is None or not (T.G_GET <= goal[0] <= T.G_KEEP_OFF) or goal[1] < 0:
+            return 0  # no task goal to plan for (e.g. a predictor's Wait): wait
         ep = model.plan_episode(self.kitchen.entity_type, goal, self.capability())
         w = jax.tree_util.tree_map(jnp.asarray, self.belief.world())
         key = jax.random.fold_in(self.key, int(observation.step))
-        action, visits, _ = run_search(self.bank, ep, self.cand, w, key, self.cfg)
+        banned = jnp.asarray(self.failures.banned())
+        action, visits, _ = run_search(self.bank, ep, self.cand, w, key, self.cfg, banned)
         self.n_searches += 1
         v = np.asarray(visits)
         top = np.argsort(-v)[:3]
@@ -127,6 +166,7 @@ class _MCTSBase:
             out["planned_goal"] = list(self.goal)
         out["last_root_visits"] = self.last_visits
         out["searches"] = self.n_searches
+        out["bans"] = self.failures.n_banned
         return out
 
 

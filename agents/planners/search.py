@@ -203,13 +203,17 @@ def run_search(
     world: World,
     key: jax.Array,
     cfg: SearchConfig,
+    banned: jnp.ndarray | None = None,
 ) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
     """(action, root visit counts [N_ACTIONS], root Q-values [N_ACTIONS]) of a search from world
-    over the candidate actions `cand` (`candidate_actions`). Wait without searching if the goal
-    already holds."""
+    over the candidate actions `cand` (`candidate_actions`); `banned` (bool [N_ACTIONS]) removes
+    root actions (the helper's memory of actions that kept failing). Wait without searching if the
+    goal already holds."""
     B = cfg.trees
     root_node = _node(bank, ep, cand, world, jnp.int32(0), jnp.zeros((), bool), cfg)
     valid = _valid(ep, world, cand)
+    if banned is not None:
+        valid = valid & ~banned[jnp.maximum(cand, 0)] | (cand == T.WAIT)
     batch = lambda x: jnp.broadcast_to(x, (B, *jnp.shape(x)))  # noqa: E731
     root = mctx.RootFnOutput(
         prior_logits=batch(jnp.where(valid, 0.0, INVALID)),
