@@ -51,7 +51,8 @@ def group_title(row: dict[str, Any]) -> str:
     subset = f", episodes subset of {len(row['episodes'])}" if row["episodes"] else ""
     return (
         f"{row['manifest_kind']} manifest {row['manifest_name']} ({row['manifest_hash'][:10]}) · "
-        f"{row['backend']} backend · {row['seeds']} seeds · {kitchens}{subset} · "
+        f"{row['backend']} backend · {row['seeds']} seed{'s' if row['seeds'] != 1 else ''} · "
+        f"{kitchens}{subset} · "
         f"{row['n_episodes']} episodes"
     )
 

@@ -370,6 +370,14 @@ def verify(
     if row["status"] != "complete":
         raise HarnessError(f"submission {sub_id} is not complete (resume it first)")
     sub = stored_submission(row)
+    stored = {r["index"]: r for r in store.records(sub_id)}
+    if row["manifest_kind"] == "secret":
+        if not secret:
+            raise HarnessError(
+                f"submission {sub_id} used the secret manifest: give its secret seed"
+            )
+        if set(secret_seeds(secret, row["seeds"])) != {r["seed"] for r in stored.values()}:
+            raise HarnessError(f"the secret seed given is not the one submission {sub_id} used")
     plan = make_plan(row["manifest_kind"] == "public", secret, row["seeds"], row["kitchens"],
                      row["episodes"], progress)  # fmt: skip
     if plan.manifest_hash != row["manifest_hash"]:
@@ -378,7 +386,6 @@ def verify(
             f"{what} does not give submission {sub_id}'s manifest ({plan.manifest_hash[:12]} != "
             f"{row['manifest_hash'][:12]})"
         )
-    stored = {r["index"]: r for r in store.records(sub_id)}
     picked = sorted(random.Random(sub_id).sample(sorted(stored), min(sample, len(stored))))
     entries = {e["index"]: e for e in plan.entries}
     limits = Limits(**row["limits"])

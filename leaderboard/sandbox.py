@@ -237,7 +237,11 @@ def _from_module(where: str, attr: str, spec: str) -> Submission:
     if not all(p.isidentifier() for p in where.split(".")):
         raise SubmissionError(f"agent spec {spec!r}: {where!r} is not a module path")
     top = where.split(".")[0]
-    found = importlib.machinery.PathFinder.find_spec(top, [p or os.getcwd() for p in sys.path])
+    search = [
+        os.getcwd(),
+        *(p for p in sys.path if p),
+    ]  # the current directory first, as `python -m`
+    found = importlib.machinery.PathFinder.find_spec(top, search)
     if found is None or (found.origin is None and not found.submodule_search_locations):
         raise SubmissionError(f"cannot find module {top!r} (of agent spec {spec!r})")
     if found.submodule_search_locations:
@@ -407,7 +411,7 @@ class SandboxedAgent:
         to_r, to_w = os.pipe()
         from_r, from_w = os.pipe()
         limits = {"memory_bytes": self.limits.memory_mb << 20,
-                  "output_bytes": self.limits.output_kb << 10}  # fmt: skip
+                  "output_bytes": self.limits.output_kb << 10, "parent_pid": os.getpid()}  # fmt: skip
         try:
             self.proc = subprocess.Popen(
                 [sys.executable, "-I", "-B", str(WORKER), str(to_r), str(from_w), json.dumps(limits)],

@@ -69,7 +69,7 @@ def _one_line(text: object) -> str:
 
 
 def _describe(e: BaseException) -> str:
-    tb = traceback.extract_tb(e.__traceback__)
+    tb = [f for f in traceback.extract_tb(e.__traceback__) if not f.filename.startswith("<frozen")]
     where = f" at {os.path.basename(tb[-1].filename)}:{tb[-1].lineno}" if tb else ""
     return _one_line(f"{type(e).__name__}: {e}") + where
 
@@ -247,9 +247,25 @@ def serve(in_fd: int, out_fd: int) -> None:
             reply(out)
 
 
+def _die_with_parent() -> None:
+    """Linux: SIGKILL this worker when the harness dies (even by SIGKILL), so a hung agent never
+    outlives it; elsewhere the closed pipe ends the worker at its next message."""
+    import signal
+
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def main() -> None:
     in_fd, out_fd = int(sys.argv[1]), int(sys.argv[2])
     limits = json.loads(sys.argv[3])
+    _die_with_parent()
+    if os.getppid() != limits.get("parent_pid", os.getppid()):
+        return  # the harness died before the line above took effect
     # Limits first, before any submission code runs; hard limits cannot be raised again.
     _limit(resource.RLIMIT_AS, limits.get("memory_bytes"))
     _limit(resource.RLIMIT_FSIZE, limits.get("output_bytes"))

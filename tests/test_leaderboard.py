@@ -237,6 +237,11 @@ def test_worker_holds_no_hidden_state(files, tmp_path):
     for r in probing + honest:
         assert "lb-sandbox-" in r["beliefs"].pop("cwd")  # a scratch directory, not the repo
     assert [_strip(r) for r in probing] == [_strip(r) for r in honest]
+    honest_id = store.submissions()[-1]["id"]
+    assert store.submission(honest_id)["manifest_kind"] == "secret"
+    assert all(c.ok for c in harness.verify(store, honest_id, sample=1, secret="test-secret"))
+    with pytest.raises(harness.HarnessError, match="not the one"):
+        harness.verify(store, honest_id, sample=1, secret="a-guess")
 
 
 def test_secret_manifest(tmp_path):
