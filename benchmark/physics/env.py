@@ -26,6 +26,7 @@ import functools
 from collections.abc import Sequence
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
@@ -50,10 +51,10 @@ _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 def _np_tree(tree):
-    return jax.tree_util.tree_map(np.asarray, jax.device_get(tree))
+    return jax.tree_util.tree_map(np.asarray, tree)
 
 
-@functools.partial(jax.jit, static_argnames=())
+@jax.jit
 def _begin(bank: KitchenBank, ep: EpisodeArrays, w: World):
     return rules.expert_action(bank, ep, w), rules.goal_conditions(ep, w)
 
@@ -64,9 +65,23 @@ def _advance(ep: EpisodeArrays, w: World, cond_before, agent_id: int, lambda_e: 
     return w, reward, rules.task_done(ep, w), rules.goal_conditions(ep, w)
 
 
+@functools.partial(jax.jit, static_argnames=("cfg", "helper_acted"))
+def _close_step(bank, ep, w, cond_before, n_step, cfg: config.EnvConfig, helper_acted: bool):
+    """The end of an intentional step in one call: the helper's progress update (if it acted),
+    step counter and done flag, the observation, the metrics, and the next expert decision."""
+    reward = jnp.zeros((), jnp.float32)
+    if helper_acted:
+        w, reward, _ = rules.update_progress(ep, w, cond_before, T.HELPER, cfg.lambda_e)
+    done = rules.task_done(ep, w)
+    w = w.replace(step=n_step, done=done)
+    nxt = (rules.expert_action(bank, ep, w), rules.goal_conditions(ep, w))
+    return w, reward, observe(bank, ep, w, cfg), kenv._metrics_info(ep, w), nxt
+
+
 @functools.partial(jax.jit, static_argnames=("cfg",))
 def _finish(bank: KitchenBank, ep: EpisodeArrays, w: World, cfg: config.EnvConfig):
-    return observe(bank, ep, w, cfg), kenv._metrics_info(ep, w)
+    nxt = (rules.expert_action(bank, ep, w), rules.goal_conditions(ep, w))
+    return observe(bank, ep, w, cfg), kenv._metrics_info(ep, w), nxt
 
 
 @jax.jit
@@ -99,6 +114,8 @@ class PhysicsEnv:
         self._scenes: dict[int, tuple[KitchenScene, Planner]] = {}
         self._latest: dict[int, int] = {}  # kitchen id -> token of the state physics is at
         self._token = 0
+        self._next: tuple[int, tuple] = (-1, ())  # (token, the expert's next decision)
+        self._epn: tuple[object, object] = (None, None)  # (episode arrays, their numpy copy)
 
     # ----------------------------------------------------------------- kernel-compatible API
 
@@ -128,6 +145,7 @@ class PhysicsEnv:
             raise ValueError("the physics backend runs one episode at a time (no batch axis)")
         ep = _prepare(episode)
         epn = _np_tree(ep)
+        self._epn = (ep, epn)
         scene, planner = self.scene(int(epn.kitchen_id))
         place_episode(scene, planner, epn)
         sym = rb.read_symbolic(scene, epn.entity_type)
@@ -157,35 +175,40 @@ class PhysicsEnv:
     def step(self, state: State, action) -> State:
         action = int(np.asarray(action))
         T.decode_action(action)  # a clear error outside the table
-        ep, w0 = state.episode, _np_tree(state.world)
         if bool(state.terminated) or bool(state.truncated):
             return state.replace(reward=np.zeros((), np.float32))
-        epn = _np_tree(ep)
+        ep, w0 = state.episode, _np_tree(state.world)
+        epn = self._numpy_episode(ep)
         scene, planner = self.scene(int(epn.kitchen_id))
         self._restore(scene, planner, epn, state)
         lam = self.config.lambda_e
-        main_action, cond0 = _begin(self.bank, ep, w0)
+        token = int(state.info["physics_token"])
+        if self._next[0] == token:
+            main_action, cond0 = self._next[1]
+        else:
+            main_action, cond0 = _begin(self.bank, ep, w0)
         main_action = int(main_action)
         w1, main_ok, moved = self._act(scene, planner, epn, w0, 0, main_action, epn.capability, -1)
         w1, r_main, done_main, cond1 = _advance(ep, w1, cond0, T.MAIN, lam)
         w1 = _np_tree(w1)
+        n_step = np.asarray(int(w0.step) + 1, np.int32)
         if bool(done_main):
-            w2, helper_ok, r_helper = w1, True, 0.0
+            w2, helper_ok = w1, True
         else:
             w2, helper_ok, _ = self._act(
                 scene, planner, epn, w1, 1, action, HELPER_CAPABILITY, moved
             )
-            w2, r_helper, _, _ = _advance(ep, w2, cond1, T.HELPER, lam)
-            w2, r_helper = _np_tree(w2), float(r_helper)
-        done = _task_done(epn, w2)
-        n_step = int(w0.step) + 1
-        truncated = n_step >= self.config.max_steps and not done
-        w2 = w2.replace(step=np.asarray(n_step, np.int32), done=np.asarray(done))
+        w2, r_helper, obs, metrics, nxt = _close_step(
+            self.bank, ep, w2, cond1, n_step, cfg=self.config, helper_acted=not bool(done_main)
+        )
+        w2 = _np_tree(w2)
+        done = bool(w2.done)
+        truncated = int(n_step) >= self.config.max_steps and not done
         reward = (
             config.REWARD_STEP
             + (0.0 if helper_ok else config.REWARD_FAILED_ACTION)
             + float(r_main)
-            + r_helper
+            + float(r_helper)
             + (config.REWARD_NOT_DONE if truncated else 0.0)
         )
         info = {
@@ -194,22 +217,31 @@ class PhysicsEnv:
             "helper_success": np.asarray(helper_ok),
             "path_length": w2.last_path,
         }
-        return self._emit(scene, ep, w2, info, reward, done, truncated)
+        return self._emit(scene, ep, w2, info, reward, done, truncated, (obs, metrics, nxt))
+
+    def _numpy_episode(self, ep: EpisodeArrays):
+        if self._epn[0] is not ep:
+            self._epn = (ep, _np_tree(ep))
+        return self._epn[1]
 
     # ----------------------------------------------------------------- internals
 
     def _act(self, scene, planner: Planner, epn, w: World, agent: int, action: int, cap, forbidden):
         sym = Sym(epn.entity_type, w.parent, w.spot, w.holder, w.held, w.is_open, w.is_on,
                   w.agent_cell.copy())  # fmt: skip
+        simulated = planner.substeps
         ok, moved, dest, yaw, path = planner.act(agent, action, np.asarray(cap), sym, forbidden)
-        back = rb.read_symbolic(scene, epn.entity_type)
+        if planner.substeps != simulated:  # without substeps nothing moved: nothing to read back
+            back = rb.read_symbolic(scene, epn.entity_type)
+            i32 = lambda x: np.asarray(x, np.int32)  # noqa: E731
+            w = w.replace(
+                parent=i32(back["parent"]), spot=i32(back["spot"]), holder=i32(back["holder"]),
+                held=i32(back["held"]), is_open=back["is_open"], is_on=back["is_on"],
+                is_cooked=rb.cook(epn.entity_type, back["parent"], back["is_on"], w.is_cooked),
+            )  # fmt: skip
         cell, yaws = w.agent_cell.copy(), w.agent_yaw.copy()
         cell[agent], yaws[agent] = dest, yaw
-        i32 = lambda x: np.asarray(x, np.int32)  # noqa: E731
         w = w.replace(
-            parent=i32(back["parent"]), spot=i32(back["spot"]), holder=i32(back["holder"]),
-            held=i32(back["held"]), is_open=back["is_open"], is_on=back["is_on"],
-            is_cooked=rb.cook(epn.entity_type, back["parent"], back["is_on"], w.is_cooked),
             agent_cell=cell, agent_yaw=yaws.astype(np.float32),
             last_action=_set(w.last_action, agent, action),
             last_success=_set(w.last_success, agent, ok),
@@ -243,10 +275,11 @@ class PhysicsEnv:
         mujoco.mj_forward(m, d)
         self._latest[kid] = token
 
-    def _emit(self, scene, ep, w: World, info, reward, terminated, truncated) -> State:
-        obs, metrics = _finish(self.bank, ep, w, self.config)
-        obs = _physical_positions(scene, _np_tree(obs), w)
+    def _emit(self, scene, ep, w: World, info, reward, terminated, truncated, out=None) -> State:
+        obs, metrics, nxt = out if out is not None else _finish(self.bank, ep, w, self.config)
+        obs = _physical_positions(scene, obs, w)
         self._token += 1
+        self._next = (self._token, nxt)
         kid = int(np.asarray(ep.kitchen_id))
         self._latest[kid] = self._token
         info = {
@@ -314,6 +347,7 @@ def _task_done(epn, w: World) -> bool:
 
 def _physical_positions(scene: KitchenScene, obs: Observation, w: World) -> Observation:
     """Object rows' position/height/distance from the physics bodies (where the helper sees them)."""
+    obs = _np_tree(obs)
     pos = np.array(obs.position, np.float32)
     slots = scene.obj_slots
     qa = scene.obj_qadr[slots]

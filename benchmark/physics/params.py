@@ -14,7 +14,14 @@ from __future__ import annotations
 from benchmark import config
 
 GRAVITY = 9.81
-TIMESTEP = 0.004  # s per physics substep
+TIMESTEP = 0.008  # s per physics substep
+
+
+def steps(seconds: float) -> int:
+    """Substeps in a duration (phase budgets are durations, so the timestep can change)."""
+    return max(1, round(seconds / TIMESTEP))
+
+
 INTEGRATOR = "implicitfast"
 
 # Resistance of articulated parts, as a fraction of the agent's maximum push (SPEC 3: one half).
@@ -24,7 +31,7 @@ DRAWER_MAX_FORCE = 60.0  # N: maximum pull on a drawer
 SWITCH_MAX_FORCE = 10.0  # N: maximum press on a switch
 DOOR_MASS = 0.6  # kg (light panels: a push completes within the substep budget)
 DRAWER_MASS = 1.5  # kg
-DRAWER_PUSH_STEPS = 100  # a drawer is pulled out and braked by its own friction (0.4 s max)
+DRAWER_PUSH_STEPS = steps(0.4)  # a drawer is pulled out and braked by its own friction
 SWITCH_MASS = 0.02  # kg
 DOOR_OPEN_ANGLE = 1.75  # rad: the hinge's open stop (about 100 degrees)
 DOOR_OPEN_READ = 0.8  # rad: read back as open beyond this angle
@@ -36,7 +43,7 @@ SWITCH_ON_READ = 0.01  # m
 # Stiff, critically damped joint stops: a part at rest against its stop barely penetrates it.
 LIMIT_SOLREF = (2 * TIMESTEP, 1.0)
 LIMIT_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
-JOINT_DAMPING = {"door": 2.0, "drawer": 20.0, "switch": 0.2}
+JOINT_DAMPING = {"door": 0.5, "drawer": 20.0, "switch": 0.2}
 
 # The hand (per agent).
 HAND_MASS = 0.02  # kg, gravity-compensated: the lift actuator carries only the object
@@ -49,15 +56,18 @@ REACH_OFFSET = config.REACH_OFFSET
 
 # The low-level planner's substep budget per phase (all bounded).
 REACH_TOL = 0.01  # m: the hand must get this close to its target height
-LIFT_STEPS = 50  # lift window (0.2 s)
+LIFT_STEPS = steps(0.2)  # lift window; it ends early once the object has risen
 LIFT_RISE = 0.01  # m an object must rise in the lift window to count as lifted
 LIFT_HEIGHT = 0.06  # m the lift target is above the grasp height
 PLACE_CLEARANCE = 0.01  # m above a spot where the hand releases an object
 RELEASE_SPEED = 0.1  # m/s downwards an object leaves the opening hand with
-SETTLE_STEPS = 30  # after a release (0.12 s)
-PUSH_STEPS = 60  # a door/drawer/switch push (0.24 s)
-PUSH_SETTLE_STEPS = 10  # after the push (the part comes to rest against its stop)
-RESET_SETTLE_STEPS = 60  # after placing the objects at reset
+SETTLE_STEPS = steps(0.12)  # at most, after a release
+SETTLE_MIN_STEPS = steps(0.04)  # at least (the object has landed)
+SETTLED_SPEED = 0.02  # m/s: landed and at rest
+FAILED_LIFT_SETTLE_STEPS = steps(0.04)  # after a lift that did not rise (barely moved)
+PUSH_STEPS = steps(0.24)  # a door/switch push
+PUSH_SETTLE_STEPS = steps(0.04)  # after the push (the part comes to rest on its stop)
+RESET_SETTLE_STEPS = steps(0.24)  # after placing the objects at reset
 SPOT_TOL_XY = 0.06  # m: an object whose origin is this close to a spot is in that spot
 SPOT_TOL_Z = 0.05  # m
 

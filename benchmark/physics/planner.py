@@ -40,7 +40,7 @@ from benchmark.world import types as T
 from benchmark.world.rules import HAND_HEIGHT
 
 F, N, S = cat.MAX_FIXTURES, cat.N_SLOTS, cat.MAX_SPOTS
-CHUNK = 5  # substeps between early-exit checks
+CHUNK = 3  # substeps between early-exit checks
 
 
 class Sym:
@@ -154,14 +154,14 @@ class Planner:
     def rest_height(self, a: int) -> float:
         return min(P.HAND_REST_Z, self.reach[a])
 
-    def _lift_to(self, a: int, z: float, carry: list[int], steps: int) -> float:
-        """Drive the hand's lift actuator to height z; returns the height reached."""
+    def _lift(self, a: int, o: int, z0: float, carry: list[int]) -> bool:
+        """Drive the lift actuator up with object o welded to the hand; True once o has risen
+        LIFT_RISE above z0 (within the LIFT_STEPS window)."""
         sc = self.scene
-        self.d.ctrl[sc.hand_act[a, 2]] = self._ctrl_target(a, (0, 0, z), carry)[2]
-        qz = sc.hand_q[a, 2]
-        self._step(steps, until=lambda: abs(self.d.qpos[qz] - z) < 0.3 * P.REACH_TOL
-                   and abs(self.d.qvel[sc.hand_d[a, 2]]) < 0.05)  # fmt: skip
-        return float(self.d.qpos[qz])
+        self.d.ctrl[sc.hand_act[a, 2]] = self._ctrl_target(a, (0, 0, z0 + P.LIFT_HEIGHT), carry)[2]
+        zadr = sc.obj_qadr[o] + 2
+        self._step(P.LIFT_STEPS, until=lambda: self.d.qpos[zadr] - z0 >= P.LIFT_RISE)
+        return float(self.d.qpos[zadr]) - z0 >= P.LIFT_RISE
 
     def _weld(self, a: int, o: int, on: bool) -> None:
         sc = self.scene
@@ -210,16 +210,14 @@ class Planner:
         self._weld(a, t, True)
         if from_other:
             self._weld(other, t, False)
-        z0 = float(target[2])
-        self._lift_to(a, z0 + P.LIFT_HEIGHT, carry_t, P.LIFT_STEPS)
-        rose = float(rb.object_pos(sc, t)[2]) - z0 >= P.LIFT_RISE
+        rose = self._lift(a, t, float(target[2]), carry_t)
         if not rose:
             self._weld(a, t, False)
             if from_other:  # the holder never let go of its weight
                 self._set_hand(other, self.hand_pos(other), [])
                 self._weld(other, t, True)
             self._set_hand(a, (*self.base_xy(a), self.rest_height(a)), [])
-            self._step(P.SETTLE_STEPS)
+            self._step(P.FAILED_LIFT_SETTLE_STEPS)
             return False
         bx, by = self.base_xy(a)
         self._set_hand(a, (bx, by, self.rest_height(a)), carry_t)
@@ -247,7 +245,10 @@ class Planner:
         self._set_hand(a, target, carry)
         self._weld(a, o, False)
         self._set_hand(a, self.hand_pos(a) + [0, 0, 0.05], [])
-        self._step(P.SETTLE_STEPS)
+        dadr = sc.obj_dadr[o]
+        self._step(P.SETTLE_MIN_STEPS)
+        self._step(P.SETTLE_STEPS - P.SETTLE_MIN_STEPS,
+                   until=lambda: np.abs(self.d.qvel[dadr : dadr + 3]).max() < P.SETTLED_SPEED)  # fmt: skip
         self._set_hand(a, (*self.base_xy(a), self.rest_height(a)), [])
         return True
 
@@ -277,8 +278,15 @@ class Planner:
             self._pull_drawer(dof, qadr, force, end, P.RESISTANCE * fmax)
         else:
             self.d.qfrc_applied[dof] = force
-            self._step(P.PUSH_STEPS, until=lambda: abs(self.d.qpos[qadr] - end) < 1e-3 * (hi - lo)
-                       + 1e-4 and abs(self.d.qvel[dof]) < 0.01)  # fmt: skip
+            q0 = float(self.d.qpos[qadr])
+
+            def done() -> bool:
+                q, v = float(self.d.qpos[qadr]), abs(float(self.d.qvel[dof]))
+                at_end = abs(q - end) < 1e-3 * (hi - lo) + 1e-4 and v < 0.01
+                stuck = abs(q - q0) < 1e-4 and v < 1e-4  # held by its friction (or a lock)
+                return at_end or stuck
+
+            self._step(P.PUSH_STEPS, until=done)
         self.d.qfrc_applied[dof] = 0.0
         self._step(P.PUSH_SETTLE_STEPS, until=lambda: abs(self.d.qvel[dof]) < 1e-3)
 
@@ -293,8 +301,8 @@ class Planner:
             v = float(d.qvel[dof])
             left = (end - float(d.qpos[qadr])) * np.sign(force)
             d.qfrc_applied[dof] = force if left > v * v / (2 * brake) + 1e-3 else 0.0
-            mujoco.mj_step(m, d, 2)
-            steps += 2
+            mujoco.mj_step(m, d, 1)
+            steps += 1
             if abs(float(d.qvel[dof])) < 1e-3 and d.qfrc_applied[dof] == 0.0:
                 break
         self.substeps += steps
