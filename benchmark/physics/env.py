@@ -65,6 +65,11 @@ def _advance(ep: EpisodeArrays, w: World, cond_before, agent_id: int, lambda_e: 
     return w, reward, rules.task_done(ep, w), rules.goal_conditions(ep, w)
 
 
+@functools.partial(jax.jit, static_argnames=("lambda_e",))
+def _initial_progress(ep: EpisodeArrays, w: World, lambda_e: float):
+    return _advance(ep, w, rules.goal_conditions(ep, w), T.NOBODY, lambda_e)
+
+
 @functools.partial(jax.jit, static_argnames=("cfg", "helper_acted"))
 def _close_step(bank, ep, w, cond_before, n_step, cfg: config.EnvConfig, helper_acted: bool):
     """The end of an intentional step in one call: the helper's progress update (if it acted),
@@ -161,8 +166,7 @@ class PhysicsEnv:
             done=np.zeros((), bool),
         )  # fmt: skip
         # Goals true from the start are achieved (credited to nobody) before anyone acts.
-        cond = rules.goal_conditions(ep, w)
-        w, _, done, _ = _advance(ep, w, cond, T.NOBODY, self.config.lambda_e)
+        w, _, done, _ = _initial_progress(ep, w, self.config.lambda_e)
         w = _np_tree(w).replace(done=np.asarray(done))
         info = {
             "main_action": np.zeros((), np.int32),

@@ -77,40 +77,57 @@ def read_articulation(scene: KitchenScene) -> tuple[np.ndarray, np.ndarray]:
     return is_open, is_on
 
 
+def _spot_table(scene: KitchenScene, entity_type: np.ndarray):
+    """Static part of the containment test, cached on the scene: every spot's owner slot and index,
+    the fixture spot sites, and the object receptacles' bodies and spot offsets."""
+    key = entity_type.tobytes()
+    cached = getattr(scene, "_spot_table", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    ff, kk = np.nonzero(scene.spot_site >= 0)
+    rec = [int(s) for s in scene.obj_slots if _OBJ_NSPOT[entity_type[s]]]
+    r_owner = np.concatenate([np.full(_OBJ_NSPOT[entity_type[s]], s) for s in rec] or [[]])
+    r_k = np.concatenate([np.arange(_OBJ_NSPOT[entity_type[s]]) for s in rec] or [[]])
+    r_off = np.concatenate([_OBJ_OFF[entity_type[s], : _OBJ_NSPOT[entity_type[s]]] for s in rec]
+                           or [np.zeros((0, 3))])  # fmt: skip
+    table = dict(
+        owner=np.concatenate([ff, r_owner]).astype(np.int64),
+        k=np.concatenate([kk, r_k]).astype(np.int64),
+        sites=scene.spot_site[ff, kk],
+        r_body=scene.obj_body[r_owner.astype(np.int64)],
+        r_off=r_off,
+        qadr=scene.obj_qadr[scene.obj_slots][:, None] + np.arange(3)[None, :],
+    )
+    scene._spot_table = (key, table)
+    return table
+
+
 def read_containment(
     scene: KitchenScene, entity_type: np.ndarray, held: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """(parent [N], spot [N]) of every object from where it physically is."""
     d = scene.data
+    tab = _spot_table(scene, np.asarray(entity_type))
     parent = np.full(N, -1, np.int64)
     spot = np.full(N, -1, np.int64)
-    owners, ks, pts = [], [], []
-    valid = scene.spot_site >= 0
-    ff, kk = np.nonzero(valid)
-    owners.append(ff)
-    ks.append(kk)
-    pts.append(d.site_xpos[scene.spot_site[ff, kk]])
-    for slot in scene.obj_slots:
-        et = int(entity_type[slot])
-        n = _OBJ_NSPOT[et]
-        if n:
-            owners.append(np.full(n, slot))
-            ks.append(np.arange(n))
-            pts.append(object_spot_positions(scene, slot, et))
-    owner, kidx, pos = np.concatenate(owners), np.concatenate(ks), np.concatenate(pts)
-    objs = np.array([s for s in scene.obj_slots if s not in held], np.int64)
+    R = d.xmat[tab["r_body"]].reshape(-1, 3, 3)
+    r_pos = d.xpos[tab["r_body"]] + np.einsum("nij,nj->ni", R, tab["r_off"])
+    pos = np.concatenate([d.site_xpos[tab["sites"]], r_pos])
+    owner = tab["owner"]
+    free = ~np.isin(scene.obj_slots, held)
+    objs = scene.obj_slots[free]
     if objs.size == 0:
         return parent, spot
-    opos = d.qpos[scene.obj_qadr[objs][:, None] + np.arange(3)[None, :]]
+    opos = d.qpos[tab["qadr"][free]]
     diff = opos[:, None, :] - pos[None, :, :]
-    dxy = np.sqrt((diff[..., :2] ** 2).sum(-1))
+    dxy2 = (diff[..., :2] ** 2).sum(-1)
     dz = np.abs(diff[..., 2])
-    ok = (dxy < P.SPOT_TOL_XY) & (dz < P.SPOT_TOL_Z) & (owner[None, :] != objs[:, None])
-    dist = np.where(ok, np.sqrt(dxy**2 + dz**2), np.inf)
+    ok = (dxy2 < P.SPOT_TOL_XY**2) & (dz < P.SPOT_TOL_Z) & (owner[None, :] != objs[:, None])
+    dist = np.where(ok, dxy2 + dz**2, np.inf)
     best = np.argmin(dist, axis=1)
     found = np.isfinite(dist[np.arange(len(objs)), best])
     parent[objs[found]] = owner[best[found]]
-    spot[objs[found]] = kidx[best[found]]
+    spot[objs[found]] = tab["k"][best[found]]
     return parent, spot
 
 
