@@ -45,7 +45,7 @@ def _load_or_build(path: Path | None, n: int, kitchens, seed: int, label: str):
     ) as p:  # fmt: skip
         task = p.add_task("windows", total=n)
         return build_dataset(
-            n, kitchens, seed, progress=lambda d, t: p.update(task, completed=d, total=t)
+            n, kitchens, seed, progress=lambda d, t, task=task: p.update(task, completed=d, total=t)
         )
 
 
@@ -185,6 +185,12 @@ def eval_opponent(
     plot: Annotated[
         bool, typer.Option(help="save the confusion matrix PNG (needs matplotlib)")
     ] = True,
+    predictors: Annotated[
+        bool, typer.Option(help="also score the goal predictors (om, bip) through their protocol")
+    ] = True,
+    predictor_episodes: Annotated[
+        int, typer.Option(help="episodes (from the start of the dataset) for the predictors")
+    ] = 100,
 ) -> None:
     """Evaluate the opponent model on the held-out kitchens 20-29 (accuracies, capability error,
     confusion matrix)."""
@@ -212,8 +218,12 @@ def eval_opponent(
         "checkpoint": ckpt,
         "dataset": {k: ds.header.get(k) for k in ("split", "kitchens", "seed", "n_windows")},
         "eval_seconds": round(seconds, 2),
-        "bip": _bip_slot(),
+        "bip": {"available": False, "reason": "not run (--no-predictors)"},
+        "predictors": {},
     }
+    if predictors:
+        result["predictors"] = _eval_predictors(checkpoint, ds, predictor_episodes)
+        result["bip"] = result["predictors"].get("bip", result["bip"])
     console.print(
         _summary_table({"opponent model": summary}, f"held-out kitchens ({ds.n_windows:,} windows)")
     )
@@ -233,7 +243,39 @@ def eval_opponent(
             )
 
 
-def _bip_slot() -> dict:
-    """The bip predictor's numbers when `agents.planners` offers it (filled by the predictor
-    evaluation); otherwise why not."""
-    return {"available": False, "reason": "agents.planners offers no bip goal predictor yet"}
+def _eval_predictors(checkpoint: Path | None, ds, episodes: int) -> dict:
+    """`om` (this checkpoint through `models.predictor`) and `bip` (`agents.planners`, where it
+    exists) replayed through the GoalPredictor protocol on the same episodes."""
+    import importlib.util
+
+    from models.predictor import OpponentGoalPredictor
+    from models.train_opponent import evaluate_predictor
+
+    makers = {"om": lambda: OpponentGoalPredictor(checkpoint)}
+    results: dict = {}
+    try:
+        found = importlib.util.find_spec("agents.planners.predictors") is not None
+    except ModuleNotFoundError:
+        found = False
+    if found:
+        from agents.planners.predictors import make_predictor
+
+        makers["bip"] = lambda: make_predictor("bip")
+    else:
+        results["bip"] = {"available": False, "reason": "agents.planners offers no bip predictor"}
+    for name, make in makers.items():
+        with Progress(
+            TextColumn(f"[bold]{name} predictor"), BarColumn(), MofNCompleteColumn(),
+            TimeElapsedColumn(), console=err,
+        ) as p:  # fmt: skip
+            task = p.add_task("episodes", total=episodes)
+            try:
+                results[name] = evaluate_predictor(
+                    make(),
+                    ds,
+                    episodes,
+                    progress=lambda d, t, task=task: p.update(task, completed=d, total=t),
+                )
+            except Exception as e:  # another helper's predictor must not break this evaluation
+                results[name] = {"available": False, "reason": f"{type(e).__name__}: {e}"}
+    return results

@@ -492,3 +492,88 @@ def save_confusion_png(conf: np.ndarray, path: str | Path, title: str) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+# --------------------------------------------------------------------------- goal predictors
+
+
+def row_observation(ds: Dataset, i: int):
+    """Frame i of a dataset as the helper's numpy `Observation` (the action mask, not stored, is
+    all False)."""
+    from benchmark.world import types as TT
+    from models.opponent import observation_from_batch
+
+    rows = {k: ds.arrays[k][i] for k in ds.arrays if not k.startswith("episode")}
+    for k in ("position", "mass", "distance", "agent_position", "agent_yaw"):
+        rows[k] = rows[k].astype(np.float32)
+    rows["frame_valid"] = np.ones((), bool)
+    obs, _ = observation_from_batch(rows)
+    return obs.replace(action_mask=np.zeros(TT.N_ACTIONS, bool))
+
+
+def evaluate_predictor(
+    predictor,
+    ds: Dataset,
+    max_episodes: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Replay the dataset's episodes through a GoalPredictor (reset / update per step /
+    goal_distribution / capability_estimate) and score its most probable goal against the labels.
+
+    A predictor never answers Unknown, so its goal kind is scored against the true current goal
+    kind (`goal_kind_true`) on every window (`goal_kind_accuracy`) and on the windows in which the
+    main agent was seen (`goal_kind_accuracy_seen`, comparable with the model's number of that
+    name); object / receptacle accuracy on seen windows that have one, as for the model."""
+    from benchmark.kitchens import load_kitchen
+    from benchmark.world.public import EpisodeInfo
+
+    eps = np.unique(ds.episode)
+    if max_episodes is not None:
+        eps = eps[:max_episodes]
+    infos: dict[int, Any] = {}
+    hits: dict[str, list[bool]] = {
+        k: [] for k in ("kind", "kind_seen", "object", "receptacle", "ctype")
+    }
+    mae: list[float] = []
+    t0 = time.perf_counter()
+    n_steps = 0
+    for j, e in enumerate(eps):
+        kid = int(ds.episode_kitchen[e])
+        if kid not in infos:
+            infos[kid] = EpisodeInfo.from_kitchen(load_kitchen(kid))
+        predictor.reset(infos[kid])
+        for i in np.flatnonzero(ds.episode == e):
+            predictor.update(row_observation(ds, int(i)))
+            n_steps += 1
+            dist = predictor.goal_distribution()
+            (kind, obj, rec), _ = (
+                max(dist, key=lambda gp: gp[1]) if dist else ((T.G_WAIT, -1, -1), 1.0)
+            )
+            seen = int(ds.goal_kind[i]) != T.G_UNKNOWN
+            hits["kind"].append(kind == int(ds.goal_kind_true[i]))
+            if seen:
+                hits["kind_seen"].append(kind == int(ds.goal_kind_true[i]))
+                if ds.goal_object_slot[i] >= 0:
+                    hits["object"].append(obj == int(ds.goal_object_slot[i]))
+                if ds.goal_receptacle_slot[i] >= 0:
+                    hits["receptacle"].append(rec == int(ds.goal_receptacle_slot[i]))
+            cap = predictor.capability_estimate()
+            if cap is not None:
+                hits["ctype"].append(
+                    int(np.argmax(cap["type_probs"])) == int(ds.capability_type[i])
+                )
+                mae.append(float(np.mean(np.abs(np.asarray(cap["vector"]) - ds.capability[i]))))
+        if progress:
+            progress(j + 1, len(eps))
+    mean = lambda x: float(np.mean(x)) if len(x) else None  # noqa: E731
+    return {
+        "n_episodes": int(len(eps)),
+        "n_windows": n_steps,
+        "goal_kind_accuracy": mean(hits["kind"]),
+        "goal_kind_accuracy_seen": mean(hits["kind_seen"]),
+        "object_accuracy": mean(hits["object"]),
+        "receptacle_accuracy": mean(hits["receptacle"]),
+        "capability_type_accuracy": mean(hits["ctype"]),
+        "capability_mae": mean(mae),
+        "seconds_per_step": round((time.perf_counter() - t0) / max(n_steps, 1), 5),
+    }
