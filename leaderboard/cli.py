@@ -324,7 +324,7 @@ def submit_baselines(
     """Add every built-in agent (or --agents) as a reference row; oracles are shown, not ranked."""
     from benchmark.runner import DEFAULT_BACKEND
     from leaderboard.harness import builtin_agents, existing_reference, probe
-    from leaderboard.sandbox import resolve_submission
+    from leaderboard.sandbox import SubmissionError, resolve_submission
     from leaderboard.store import Store
 
     _setup()
@@ -336,21 +336,29 @@ def submit_baselines(
     limits = _limits(decision_timeout, episode_timeout, 300.0, memory_mb, 4096)
     plan = _plan(public, secret_seed, seeds, kitchens, episodes, quiet)
     backend = backend or DEFAULT_BACKEND
+    skipped: list[str] = []
     for agent_name, _oracle in chosen:
         sub = _guard(resolve_submission, agent_name)
         old = existing_reference(store, sub, plan, backend)
         if old is not None and not force:
             err.print(f"{agent_name}: already on the board as #{old} (--force re-runs it)")
             continue
-        resume = store.latest_running(agent_name) is not None
-        agent = _guard(probe, sub, limits, worker_user, tuple(pass_env or ()))
+        try:
+            agent = probe(sub, limits, worker_user, tuple(pass_env or ()))
+        except SubmissionError as e:  # e.g. a learned agent without its checkpoint: go on
+            err.print(f"{agent_name}: skipped: {' '.join(str(e).split())}", style="yellow",
+                      markup=False, soft_wrap=True)  # fmt: skip
+            skipped.append(agent_name)
+            continue
         try:
             sub_id = _run(store, sub, plan, agent_name, "smart-help-bench (built-in)", None,
-                          backend, limits, resume, True, worker_user, tuple(pass_env or ()), agent, quiet)  # fmt: skip
+                          backend, limits, None, True, worker_user, tuple(pass_env or ()), agent, quiet)  # fmt: skip
         finally:
             if agent is not None:
                 agent.close()
         _print_summary(store, sub_id)
+    if skipped:
+        err.print(f"skipped (could not be started): {', '.join(skipped)}", style="yellow")
 
 
 @app.command()

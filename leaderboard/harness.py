@@ -39,6 +39,11 @@ REPRO_KEYS = (
 )  # fmt: skip
 
 
+# What must match for `--resume` to continue an unfinished submission.
+RESUME_KEYS = ("code_hash", "manifest_hash", "backend", "seeds", "kitchens", "episodes",
+               "agent_args", "limits")  # fmt: skip
+
+
 class HarnessError(ValueError):
     """A user-facing problem with an evaluation (one line)."""
 
@@ -60,6 +65,9 @@ def secret_seeds(secret: str, n: int) -> list[int]:
 
 
 def secret_cache_dir() -> Path:
+    """$SMART_HELP_SECRET_CACHE, else $SMART_HELP_CACHE/secret (default ~/.cache/smart-help-bench)."""
+    if explicit := os.environ.get("SMART_HELP_SECRET_CACHE"):
+        return Path(explicit).expanduser().resolve()
     root = os.environ.get("SMART_HELP_CACHE") or "~/.cache/smart-help-bench"
     return Path(root).expanduser().resolve() / "secret"
 
@@ -223,7 +231,7 @@ def evaluate(
     notes: str | None = None,
     backend: str | None = None,
     limits: Limits | None = None,
-    resume: bool = False,
+    resume: bool | None = False,
     reference: bool = False,
     user: str | None = None,
     pass_env: tuple[str, ...] = (),
@@ -233,8 +241,9 @@ def evaluate(
 ) -> int:
     """Evaluate `sub` on `plan` and store it; returns the submission id.
 
-    With `resume`, continues the latest unfinished submission called `name` (which must have the
-    same code, manifest, backend, seeds, episodes, arguments and limits).
+    With `resume=True`, continues the latest unfinished submission called `name` (which must have
+    the same code, manifest, backend, seeds, episodes, arguments and limits); `resume=None`
+    continues it if it matches and starts a new one otherwise.
     """
     from benchmark import manifest as mf
     from benchmark.runner import DEFAULT_BACKEND
@@ -254,17 +263,19 @@ def evaluate(
         "config": {"versions": _versions(), "submission": sub.to_json(), "worker_user": user,
                    "pass_env": list(pass_env)},
     }  # fmt: skip
-    if resume:
-        old = store.latest_running(name)
-        if old is None:
-            raise HarnessError(f"there is no unfinished submission named {name!r} to resume")
-        for key in ("code_hash", "manifest_hash", "backend", "seeds", "kitchens", "episodes",
-                    "agent_args", "limits"):  # fmt: skip
-            if old[key] != row[key]:
-                raise HarnessError(
-                    f"cannot resume submission {old['id']} ({name!r}): its {key} is {old[key]!r}, "
-                    f"this one's is {row[key]!r}"
-                )
+    old = store.latest_running(name) if resume is not False else None
+    if resume is True and old is None:
+        raise HarnessError(f"there is no unfinished submission named {name!r} to resume")
+    if old is not None:
+        key = next((k for k in RESUME_KEYS if old[k] != row[k]), None)
+        if key is not None and resume is True:
+            raise HarnessError(
+                f"cannot resume submission {old['id']} ({name!r}): its {key} is {old[key]!r}, "
+                f"this one's is {row[key]!r}"
+            )
+        if key is not None:
+            old = None  # resume=None: an unfinished row of other settings is left alone
+    if old is not None:
         sub_id = int(old["id"])
         done = store.done_indices(sub_id)
     else:

@@ -166,6 +166,17 @@ class Floods(Base):
 """
 
 
+@pytest.fixture(scope="module", autouse=True)
+def secret_cache():
+    """The test secret's manifest (1 kitchen x 14 pairs x 1 seed, ~10 s to build) is cached across
+    runs like JAX's compilation cache; its file name includes the code fingerprint, so a cached
+    one is never stale."""
+    path = Path("~/.cache/smart-help-bench/secret-tests").expanduser()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SMART_HELP_SECRET_CACHE", str(path))
+        yield path
+
+
 @pytest.fixture(scope="module")
 def files(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("submissions")
@@ -253,8 +264,9 @@ def test_secret_manifest(tmp_path):
     plan = harness.make_plan(False, "test-secret", seeds=1, kitchens=[KITCHEN])  # cached above
     assert plan.kind == "secret" and {e["seed"] for e in plan.entries} == {seeds[0]}
     assert len(plan.entries) == 14 and plan.manifest_name == f"secret_v1[{KITCHEN}]"
-    (cached,) = harness.secret_cache_dir().glob("secret-*.json")
+    cached = next(harness.secret_cache_dir().glob("secret-*.json"))
     assert cached.stat().st_mode & 0o077 == 0  # owner-only
+    assert harness.secret_cache_dir().stat().st_mode & 0o077 == 0
     assert "test-secret" not in cached.read_text()
     public = harness.make_plan(True, None, seeds=1, kitchens=[KITCHEN])
     assert public.manifest_hash != plan.manifest_hash and KITCHEN in TEST_KITCHENS
@@ -390,8 +402,15 @@ def board(files, tmp_path_factory):
     store = Store(db)
     plan = harness.make_plan(True, None, seeds=1, kitchens=[KITCHEN], episodes=[0, 1, 2])
     _eval(store, f"{files / 'good.py'}:Good", plan, name="good", author="me")
-    for name in ("wait", "oracle_necessary"):
-        harness.evaluate(store, resolve_submission(name), plan, name=name, reference=True)
+    base = ["submit-baselines", "--agents", "wait,oracle_necessary", "--public", "--kitchens",
+            str(KITCHEN), "--seeds", "1", "--episodes", "0-2", "--db", str(db), "--quiet"]  # fmt: skip
+    code, out = _cli(*base)
+    assert code == 0, out
+    code, out = _cli(*base)  # a second time: nothing to do
+    assert code == 0 and out.count("already on the board") == 2, out
+    rows = {r["name"]: r for r in store.submissions()}
+    assert rows["oracle_necessary"]["oracle"] and not rows["wait"]["oracle"]
+    assert rows["wait"]["kind"] == "builtin" and rows["wait"]["reference"]
     return store
 
 
