@@ -33,6 +33,13 @@ def toy_env():
     return env, env.episode(eps)
 
 
+@pytest.fixture(scope="module")
+def tiny_algo(toy_env):
+    """A tiny LSTM PPO on the toy pool, shared so its jitted functions compile once."""
+    env, pool = toy_env
+    return PPO(env.bank, pool, TINY), PPOConfig(n_envs=4, n_steps=40, minibatches=1, epochs=1)
+
+
 def test_ppo_learns_a_tiny_kernel_task(toy_env) -> None:
     env, pool = toy_env
     ppo = PPOConfig(n_envs=32, n_steps=16, epochs=2, minibatches=2, lr=3e-3, ent_coef=0.003,
@@ -69,12 +76,10 @@ def test_lstm_state_resets_at_episode_start() -> None:
     assert not np.allclose(logits_cont, logits_zero, atol=1e-4)  # memory is used mid-episode
 
 
-def test_rollout_rescan_matches_across_episode_boundaries(toy_env) -> None:
+def test_rollout_rescan_matches_across_episode_boundaries(tiny_algo) -> None:
     """The update's re-scan from the rollout's initial LSTM state, with the stored start flags,
     reproduces the rollout's log-probabilities and values exactly, across episode ends."""
-    env, pool = toy_env
-    ppo = PPOConfig(n_envs=4, n_steps=40, minibatches=1)  # 40 > 30 steps: every env restarts
-    algo = PPO(env.bank, pool, TINY)
+    algo, ppo = tiny_algo  # 40 steps > the 30-step limit: every env restarts inside the rollout
     rs = algo.init(jax.random.key(2), ppo)
     rs, traj, carry0, _ = algo.rollout(rs, ppo)
     assert np.asarray(traj.start[1:]).any(axis=0).all()  # a boundary inside each env's sequence
@@ -102,10 +107,8 @@ def test_window_push_and_clear() -> None:
     assert (window.parent_slot[0, :4] == -1).all() and (window.main.held_slot[0, :4] == -1).all()
 
 
-def test_policy_checkpoint_round_trip(tmp_path, toy_env) -> None:
-    env, pool = toy_env
-    ppo = PPOConfig(n_envs=4, n_steps=4, minibatches=1, epochs=1)
-    algo = PPO(env.bank, pool, TINY)
+def test_policy_checkpoint_round_trip(tmp_path, tiny_algo) -> None:
+    algo, ppo = tiny_algo
     rs = algo.init(jax.random.key(3), ppo)
     rs, _ = algo.update(rs, ppo)
     cfg = {"name": "t", "policy": {"core": "lstm", "hidden": 32, "slot_width": 16,
@@ -130,11 +133,32 @@ def test_policy_checkpoint_round_trip(tmp_path, toy_env) -> None:
         TP.read_policy(tmp_path / "bad.msgpack")
 
 
-def test_opponent_model_stays_frozen(toy_env) -> None:
+@pytest.fixture(scope="module")
+def tiny_opponent():
+    return TP.make_opponent({"init": {"seed": 0, "config": TINY_OPP}})
+
+
+def test_opponent_features_carry_no_gradient(toy_env, tiny_opponent) -> None:
+    from models.ppo import opponent_features
+
     env, pool = toy_env
-    spec, opp_params = TP.make_opponent({"init": {"seed": 0, "config": TINY_OPP}})
+    spec, opp_params = tiny_opponent
+    s = env.reset(jax.random.key(0), jax.tree_util.tree_map(lambda x: x[0], pool))
+    w, v = empty_window(jax.tree_util.tree_map(lambda x: x[None], s.obs))
+    v = v.at[:, -1].set(True)
+    g = jax.jit(jax.grad(lambda p: jnp.sum(spec.apply(p, w, v)[0])))(opp_params)
+    g_stop = jax.jit(jax.grad(lambda p: jnp.sum(opponent_features(spec, p, w, v))))(opp_params)
+    assert any(float(jnp.abs(x).sum()) > 0 for x in jax.tree_util.tree_leaves(g))
+    assert all(float(jnp.abs(x).sum()) == 0 for x in jax.tree_util.tree_leaves(g_stop))
+
+
+@pytest.mark.slow
+def test_opponent_model_stays_frozen(toy_env, tiny_opponent) -> None:
+    """PPO updates with the opponent model in the loop change the policy, never the opponent."""
+    env, pool = toy_env
+    spec, opp_params = tiny_opponent
     before = jax.tree_util.tree_map(np.array, opp_params)
-    ppo = PPOConfig(n_envs=4, n_steps=6, minibatches=1, epochs=1, lr=1e-2)
+    ppo = PPOConfig(n_envs=2, n_steps=3, minibatches=1, epochs=1, lr=1e-2)
     algo = PPO(env.bank, pool, TINY, spec, opp_params)
     rs = algo.init(jax.random.key(4), ppo)
     p0 = jax.tree_util.tree_map(np.array, rs.params)
@@ -145,16 +169,11 @@ def test_opponent_model_stays_frozen(toy_env) -> None:
     assert any(jax.tree_util.tree_leaves(moved))  # the policy learned
     same = jax.tree_util.tree_map(lambda a, b: np.array_equal(a, b), before, algo.opponent_params)
     assert all(jax.tree_util.tree_leaves(same))  # the opponent model did not
-    # The policy's opponent input carries no gradient back into the opponent model.
-    w, v = empty_window(jax.tree_util.tree_map(lambda x: x[:1], rs.env.obs))
-    g = jax.grad(lambda p: jnp.sum(spec.apply(p, w, v.at[:, -1].set(True))[0]))(opp_params)
-    from models.ppo import opponent_features
-
-    g_stop = jax.grad(lambda p: jnp.sum(opponent_features(spec, p, w, v.at[:, -1].set(True))))(
-        opp_params
-    )
-    assert any(float(jnp.abs(x).sum()) > 0 for x in jax.tree_util.tree_leaves(g))
-    assert all(float(jnp.abs(x).sum()) == 0 for x in jax.tree_util.tree_leaves(g_stop))
+    # Only the policy's parameters are optimised.
+    n_policy = len(jax.tree_util.tree_leaves(rs.params))
+    n_opp = len(jax.tree_util.tree_leaves(opp_params))
+    n_adam = len(jax.tree_util.tree_leaves(rs.opt_state[1].inner_state[0].mu))
+    assert n_adam == n_policy and n_opp > 0
 
 
 def test_config_errors(tmp_path) -> None:
