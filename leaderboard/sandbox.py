@@ -483,10 +483,25 @@ class SandboxedAgent:
             return AgentFailure(
                 "output", f"the agent printed more than {self.limits.output_kb} KiB"
             )
+        tail = self._log_tail()
         if code is not None and code < 0:
             name = signal.Signals(-code).name
-            return AgentFailure("exit", f"the worker was killed by {name} during {what}")
-        return AgentFailure("exit", f"the worker exited with status {code} during {what}")
+            return AgentFailure("exit", f"the worker was killed by {name} during {what}{tail}")
+        return AgentFailure("exit", f"the worker exited with status {code} during {what}{tail}")
+
+    def _log_tail(self) -> str:
+        """The last line the agent printed (e.g. a crash message), for the failure message."""
+        if self._dir is None:
+            return ""
+        try:
+            with open(self._dir / "output.log", "rb") as f:
+                f.seek(max(0, f.seek(0, 2) - 400))
+                lines = [
+                    ln for ln in f.read().decode("utf-8", "replace").splitlines() if ln.strip()
+                ]
+        except OSError:
+            return ""
+        return f" (last output: {' '.join(lines[-1].split())[:200]})" if lines else ""
 
     def _call(self, msg: dict[str, Any], timeout: float, what: str) -> dict[str, Any]:
         """Send one request and wait for the reply; any failure kills the worker and raises."""
