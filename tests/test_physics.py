@@ -239,3 +239,27 @@ def test_episode_matches_kernel_with_a_waiting_helper(env, task, cap):
         assert float(ps.reward) == pytest.approx(float(ks.reward), abs=1e-5)
     assert bool(ps.terminated) == bool(ks.terminated)
     assert bool(ps.truncated) == bool(ks.truncated)
+
+
+def test_two_agents_loads_on_one_cell_do_not_collide(world):
+    env, kitchen, scene, planner = world
+    plate, knife, cup = (slots(kitchen, n)[0] for n in ("Plate", "Knife", "Cup"))
+    helper = np.array([2.0, 2.0, 1, 1, 1, 1])
+    for target in (plate, knife, cup):  # open whatever they start behind
+        p = int(sym_of(scene, kitchen).parent[target])
+        if cat.IS_OPENABLE[kitchen.entity_type[p]] and not rb.read_articulation(scene)[0][p]:
+            assert act(planner, scene, kitchen, T.OPEN, p, FULL)
+    assert act(planner, scene, kitchen, T.PICKUP, knife, FULL)
+    assert act(planner, scene, kitchen, T.PUT, plate, FULL)
+    assert act(planner, scene, kitchen, T.PICKUP, plate, helper, agent=1)
+    assert act(planner, scene, kitchen, T.PICKUP, cup, FULL)
+    s = sym_of(scene, kitchen)
+    assert s.held[0] == cup and s.held[1] == plate and s.parent[knife] == plate
+    # Both agents on one cell: the cup and the plate (with the knife on it) overlap in space.
+    planner.place_base(0, 3, 0.0, s)
+    planner.place_base(1, 3, 0.0, s)
+    rel = rb.object_pos(scene, knife) - rb.object_pos(scene, plate)
+    planner._step(P.PUSH_STEPS)
+    after = sym_of(scene, kitchen)
+    assert after.held[0] == cup and after.held[1] == plate and after.parent[knife] == plate
+    assert np.allclose(rb.object_pos(scene, knife) - rb.object_pos(scene, plate), rel, atol=0.01)

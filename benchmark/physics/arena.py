@@ -121,6 +121,7 @@ class KitchenScene:
     obj_qadr: np.ndarray  # [N] freejoint qpos address (-1 if absent)
     obj_dadr: np.ndarray  # [N] freejoint dof address
     obj_body: np.ndarray  # [N] body id
+    obj_geom: np.ndarray  # [N] collision geom id
     spot_site: np.ndarray  # [F, S] site id (-1 none)
     door_q: np.ndarray  # [F] qpos address of the door hinge / drawer slide (-1 none)
     door_d: np.ndarray  # [F] dof address
@@ -155,10 +156,12 @@ def scene_from_physics(arena: KitchenArena, physics: mjcf.Physics) -> KitchenSce
     obj_qadr = np.full(N, -1, np.int64)
     obj_dadr = np.full(N, -1, np.int64)
     obj_body = np.full(N, -1, np.int64)
+    obj_geom = np.full(N, -1, np.int64)
     for slot, frame in arena.object_frames.items():
         j = bind(frame.freejoint)
         obj_qadr[slot], obj_dadr[slot] = int(j.qposadr), int(j.dofadr)
         obj_body[slot] = int(bind(frame).element_id)
+        obj_geom[slot] = int(bind(arena.objects[slot].geom).element_id)
     spot_site = np.full((F, S), -1, np.int64)
     door_q, door_d, kind = (np.full(F, -1, np.int64) for _ in range(3))
     kind[:] = 0
@@ -188,7 +191,7 @@ def scene_from_physics(arena: KitchenArena, physics: mjcf.Physics) -> KitchenSce
     return KitchenScene(
         kitchen=kitchen, arena=arena, physics=physics, model=model, data=data,
         obj_slots=np.array(sorted(arena.objects), np.int64), obj_qadr=obj_qadr,
-        obj_dadr=obj_dadr, obj_body=obj_body, spot_site=spot_site, door_q=door_q,
+        obj_dadr=obj_dadr, obj_body=obj_body, obj_geom=obj_geom, spot_site=spot_site, door_q=door_q,
         door_d=door_d, door_kind=kind, switch_q=switch_q, switch_d=switch_d, weld=weld,
         base_q=base_q, base_d=base_d, hand_q=hand_q, hand_d=hand_d, hand_act=hand_act,
         hand_body=np.array([int(bind(a.hand).element_id) for a in ag]),

@@ -17,6 +17,9 @@ def parity(
         "random,oracle_necessary"
     ),
     kitchens: Annotated[str, typer.Option(help="'test', 'train' or ids like 20,21")] = "test",
+    sample: Annotated[
+        str, typer.Option(help="'test': test pairs at test levels; 'train': training episodes")
+    ] = "test",
     out: Annotated[Path | None, typer.Option(help="write DIR/parity.json")] = None,
     quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
 ) -> None:
@@ -30,6 +33,8 @@ def parity(
 
     if episodes < 1:
         fail("--episodes must be >= 1")
+    if sample not in ("test", "train"):
+        fail(f"--sample {sample!r}: use 'test' or 'train'")
     specs = [a.strip() for a in agents.split(",") if a.strip()]
     known = {name for name, _, _ in list_agents()}
     unknown = [s for s in specs if s not in known and ":" not in s and not s.endswith(".py")]
@@ -42,12 +47,12 @@ def parity(
     _setup()
     from benchmark.physics.parity import DEFAULT_KITCHENS, run_parity, sample_episodes, write_report
 
-    sample = sample_episodes(episodes, ids or DEFAULT_KITCHENS)
+    chosen = sample_episodes(episodes, ids or DEFAULT_KITCHENS, sample)
     progress = Progress(TextColumn("[bold]parity"), BarColumn(), MofNCompleteColumn(),
                         console=err, disable=quiet)  # fmt: skip
     with progress:
-        task = progress.add_task("parity", total=len(sample) * len(specs))
-        report = run_parity(sample, specs, progress=lambda n: progress.advance(task, n))
+        task = progress.add_task("parity", total=len(chosen) * len(specs))
+        report = run_parity(chosen, specs, progress=lambda n: progress.advance(task, n))
     table = Table(title=f"kernel vs physics: {report['steps']} steps, {episodes} episodes x "
                         f"{len(specs)} helpers")  # fmt: skip
     table.add_column("field / verb")

@@ -276,6 +276,12 @@ class PhysicsEnv:
         scene.arena.agents[0].set_capability(scene.physics, epn.capability)
         scene.arena.agents[1].set_capability(scene.physics, HELPER_CAPABILITY)
         planner.reach = np.array([epn.capability[0], HELPER_CAPABILITY[0]]) + P.REACH_OFFSET
+        w = state.world
+        planner.sync_carried(
+            Sym(epn.entity_type, np.asarray(w.parent), np.asarray(w.spot), np.asarray(w.holder),
+                np.asarray(w.held), np.asarray(w.is_open), np.asarray(w.is_on),
+                np.asarray(w.agent_cell))
+        )  # fmt: skip
         mujoco.mj_forward(m, d)
         self._latest[kid] = token
 
@@ -312,6 +318,7 @@ def place_episode(scene: KitchenScene, planner: Planner, epn) -> None:
             d.qpos[scene.door_q[f]] = m.jnt_range[m.dof_jntid[scene.door_d[f]], 1]
         if scene.switch_q[f] >= 0 and epn.init_on[f]:
             d.qpos[scene.switch_q[f]] = P.SWITCH_TRAVEL
+    planner.set_carried(list(scene.obj_slots), None)
     mujoco.mj_kinematics(m, d)
     order = sorted(scene.obj_slots, key=lambda s: epn.init_parent[s] >= F)  # fixtures first
     for slot in order:

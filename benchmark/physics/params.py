@@ -76,5 +76,8 @@ SPOT_TOL_Z = 0.05  # m
 STATIC_TYPE, STATIC_AFFINITY = 1, 1
 OBJECT_TYPE, OBJECT_AFFINITY = 2, 1 | 2
 CARRIER_TYPE, CARRIER_AFFINITY = 4, 2
+# What an agent carries (and what rests on it) is held clear of the world: it collides only with
+# its own stack (one class per agent), so two agents' loads on one cell never collide.
+CARRIED_CLASS = (8, 16)  # main, helper
 OBJECT_FRICTION = (1.5, 0.01, 0.001)
 CARRIER_FRICTION = (3.0, 0.01, 0.001)  # a drawer's lining: what lies in it rides along

@@ -42,11 +42,22 @@ DEFAULT_AGENTS = ("random", "oracle_necessary")
 DEFAULT_KITCHENS = tuple(range(20, 30))
 
 
-def sample_episodes(n: int, kitchens: Sequence[int] = DEFAULT_KITCHENS) -> list[Episode]:
-    """A fixed, varied sample: kitchens in turn, the 14 test pairs and the three full-capability
-    tasks in turn, seeds counting up."""
+def sample_episodes(
+    n: int, kitchens: Sequence[int] = DEFAULT_KITCHENS, split: str = "test"
+) -> list[Episode]:
+    """A fixed, varied sample: kitchens in turn, and either (``test``) the 14 test pairs at their
+    test levels and the three full-capability tasks in turn, seeds counting up, or (``train``)
+    training episodes (the task mix and random capability levels) of seeds 0, 1, ..."""
     from benchmark.kitchens import load_kitchen
 
+    if split not in ("test", "train"):
+        raise ValueError(f"unknown split {split!r}; use 'test' or 'train'")
+    if split == "train":
+        from benchmark.world.episodes import sample_training_episode
+
+        return [
+            sample_training_episode(load_kitchen(kitchens[i % len(kitchens)]), i) for i in range(n)
+        ]
     pairs = [*config.TEST_PAIRS, *((t, "full") for t in config.TASKS)]
     out = []
     for i in range(n):

@@ -163,6 +163,21 @@ class Planner:
         self._step(P.LIFT_STEPS, until=lambda: self.d.qpos[zadr] - z0 >= P.LIFT_RISE)
         return float(self.d.qpos[zadr]) - z0 >= P.LIFT_RISE
 
+    def set_carried(self, objs: list[int], agent: int | None) -> None:
+        """Collision class of objects: carried by `agent` (its stack only) or back in the world."""
+        g = self.scene.obj_geom[np.asarray(objs, np.int64)]
+        if agent is None:
+            self.m.geom_contype[g], self.m.geom_conaffinity[g] = P.OBJECT_TYPE, P.OBJECT_AFFINITY
+        else:
+            self.m.geom_contype[g] = self.m.geom_conaffinity[g] = P.CARRIED_CLASS[agent]
+
+    def sync_carried(self, sym: Sym) -> None:
+        """Collision classes from the symbolic state (after a restore or a reset)."""
+        self.set_carried(list(self.scene.obj_slots), None)
+        for a in range(2):
+            if sym.held[a] >= 0:
+                self.set_carried(self.carried(a, sym), a)
+
     def _weld(self, a: int, o: int, on: bool) -> None:
         sc = self.scene
         eq = sc.weld[a, o]
@@ -219,6 +234,7 @@ class Planner:
             self._set_hand(a, (*self.base_xy(a), self.rest_height(a)), [])
             self._step(P.FAILED_LIFT_SETTLE_STEPS)
             return False
+        self.set_carried(carry_t, a)
         bx, by = self.base_xy(a)
         self._set_hand(a, (bx, by, self.rest_height(a)), carry_t)
         if from_other:
@@ -243,6 +259,7 @@ class Planner:
             self._set_hand(a, (bx, by, self.rest_height(a)), carry)
             return False
         self._set_hand(a, target, carry)
+        self.set_carried(carry, None)
         self._weld(a, o, False)
         self._set_hand(a, self.hand_pos(a) + [0, 0, 0.05], [])
         dadr = sc.obj_dadr[o]
