@@ -1,14 +1,16 @@
 """Cost of recording every episode with rerun (`--record DIR --record-episodes all`) on the kernel.
 
-    python bench/replay_overhead.py [--agent oracle_necessary] [--episodes 60] [--repeats 3]
+    python bench/replay_overhead.py [--agent oracle_necessary] [--episodes 60] [--repeats 3] [--dir D]
 
 Runs `benchmark.runner.evaluate` on the first `--episodes` protocol episodes (seed 0, all test
 kitchens; in manifest order) with and without recording, alternating the two `--repeats` times in
 the same process after one warm-up of each (JAX compilation, kitchen geometry), and reports the
-ratio of the best times: recorded / plain (the issue asks for at most 1.5). The recorded run writes
-one .rrd per episode into a temporary directory (its total size is reported too). Each timed
-`evaluate` is a whole run as `benchmark run` does it: the manifest check, building the
-environment, then the episodes.
+ratio of the best times: recorded / plain (the issue asks for at most 1.5). Each timed `evaluate` is
+a whole run as `benchmark run` does it: the manifest check, building the environment, the episodes,
+and `episodes.jsonl` appended and fsynced per episode; the recorded run also writes one .rrd per
+episode (their mean size is reported), all into a temporary directory under `--dir` (default: the
+system's). On a machine whose disk is saturated by other jobs, `--dir /dev/shm` (tmpfs) measures
+the recording's own cost rather than the disk's queue (both runs then write to memory).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ def main() -> None:
     ap.add_argument("--agent", default="oracle_necessary")
     ap.add_argument("--episodes", type=int, default=60)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dir", default=None, help="where the runs write (a temporary directory)")
     args = ap.parse_args()
 
     from benchmark import manifest as mf
@@ -38,13 +41,15 @@ def main() -> None:
     enable_compilation_cache()
     entries = mf.select(mf.load_manifest(), 1)[: args.episodes]
     kitchens = sorted({e["kitchen"] for e in entries})
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
 
         def run(record: bool, tag: str) -> float:
             out = Path(tmp) / tag
             rec = RecordOptions(str(out / "rrd"), "all") if record else None
             t0 = time.perf_counter()
-            result = evaluate(args.agent, seeds=1, kitchens=kitchens, manifest=man_path, record=rec)
+            result = evaluate(
+                args.agent, seeds=1, kitchens=kitchens, manifest=man_path, out_dir=out, record=rec
+            )
             dt = time.perf_counter() - t0
             assert len(result.records) == len(entries), len(result.records)
             if record:
@@ -90,6 +95,7 @@ def main() -> None:
         plain_s=plain,
         recorded_s=recorded,
         kib_per_episode=round(sizes[-1] / n / 1024, 1),
+        output_dir=args.dir or tempfile.gettempdir(),
     )
 
 

@@ -185,12 +185,10 @@ def runner(tmp_path_factory):
 
 def _run(runner, agent) -> tuple[dict, Path]:
     from benchmark.replay import episode_filename
-    from benchmark.replay.recorder import finish_pending
 
     entry = _entries()[EPISODE_INDEX]
     runner.agent = agent
     record = runner.run(entry)
-    finish_pending()  # the file's footer (normally done at the next episode or at exit)
     return record, Path(runner.record.out_dir) / episode_filename(entry)
 
 
@@ -199,10 +197,8 @@ def scripted(runner):
     return _run(runner, ScriptedHelper(with_beliefs=True))
 
 
-def _rrd_verify(path: Path, footers: bool = True) -> subprocess.CompletedProcess:
+def _rrd_verify(path: Path) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "rerun", "rrd", "verify", str(path)]
-    if not footers:
-        cmd += ["--check-footers", "false"]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
 
 
@@ -218,7 +214,7 @@ def test_recording_has_the_entities_and_one_row_per_step(scripted):
     for entity in ("/world", "/world/objects", "/world/agents", "/world/helper_view",
                    "/world/kitchen/fixtures", "/log", "/metrics", "/goals", "/episode",
                    "/timeline/goal/true", "/timeline/fixtures/Fridge_0/door",
-                   "/__properties/episode", "/__properties/result"):  # fmt: skip
+                   "/__properties", "/__properties/episode"):  # fmt: skip
         assert entity in rows, sorted(rows)
     steps = list(range(record["length"] + 1))  # 0 = after reset
     for entity in ("/world/objects", "/world/agents", "/world/helper_view", "/metrics"):
@@ -229,9 +225,10 @@ def test_recording_has_the_entities_and_one_row_per_step(scripted):
     world = rows["/world"][0]
     assert "Fridge_0" in world["Boxes3D:labels"] and "walls" in world["Boxes3D:labels"]
     assert len(world["Boxes3D:centers"]) > 50
-    # Properties: the episode's identity and its result.
-    assert rows["/__properties/episode"][0]["task"] == ["MakeBreakfast"]
-    assert rows["/__properties/result"][0]["length"] == [30]
+    # Properties: the recording's name, the episode's identity and (at the end) its result.
+    assert "kitchen 20" in rows["/__properties"][0]["RecordingInfo:name"][0]
+    episode = rows["/__properties/episode"][-1]
+    assert episode["task"] == ["MakeBreakfast"] and episode["length"] == [30]
 
 
 def test_scripted_door_opening_and_helper_credit_at_the_right_step(scripted):
@@ -304,24 +301,9 @@ def test_agent_without_beliefs_and_agent_error(runner):
     assert _rrd_verify(path).returncode == 0
 
 
-def test_embedded_blueprint(tmp_path):
-    from benchmark.kitchens import load_kitchen
-    from benchmark.replay.recorder import EpisodeRecorder, finish_pending
-
-    entry = _entries()[EPISODE_INDEX]
-    rec = EpisodeRecorder(
-        tmp_path / "e.rrd", entry, mf.episode_of(entry), load_kitchen(KITCHEN), "x",
-        embed_blueprint=True,
-    )  # fmt: skip
-    rec.close(None)
-    finish_pending()
-    assert blueprint_count(tmp_path / "e.rrd") == 1
-    assert _rrd_verify(tmp_path / "e.rrd").returncode == 0
-
-
 def test_a_crash_keeps_what_was_written(tmp_path):
-    """A process that dies mid-episode (no close) leaves a readable file with the static scene
-    and every step sent so far (steps are sent every `FLUSH_EVERY` steps)."""
+    """A process that dies mid-episode (no close) leaves a complete file with the static scene
+    and every step written so far (the file is rewritten every `FLUSH_EVERY` steps)."""
     script = textwrap.dedent(f"""
         import os, time, jax
         from pathlib import Path
@@ -340,16 +322,15 @@ def test_a_crash_keeps_what_was_written(tmp_path):
         for _ in range(FLUSH_EVERY + 2):
             prev, state = state, env.step(state, 0)
             rec.on_step(prev, 0, state, None)
-        time.sleep(1.0)  # the file sink writes in the background
-        os._exit(3)  # a crash: no close, no footer
+        os._exit(3)  # a crash: no close
     """)
     result = subprocess.run(
         [sys.executable, "-c", script], capture_output=True, text=True, timeout=120
     )
     assert result.returncode == 3, result.stderr[-2000:]
-    path = next(tmp_path.glob("*.rrd"))
-    assert _rrd_verify(path).returncode != 0  # no footer ...
-    assert _rrd_verify(path, footers=False).returncode == 0  # ... but the data is sound
+    (path,) = tmp_path.glob("*.rrd")  # and no temporary file left behind
+    assert not list(tmp_path.glob(".*.tmp"))
+    assert _rrd_verify(path).returncode == 0
     rows = read_rows(path)
     from benchmark.replay.recorder import FLUSH_EVERY
 
@@ -359,7 +340,7 @@ def test_a_crash_keeps_what_was_written(tmp_path):
 
 def test_physics_substeps_go_on_the_time_timeline(tmp_path):
     from benchmark.kitchens import load_kitchen
-    from benchmark.replay.recorder import EpisodeRecorder, finish_pending
+    from benchmark.replay.recorder import EpisodeRecorder
 
     entry = _entries()[EPISODE_INDEX]
     rec = EpisodeRecorder(
@@ -368,7 +349,6 @@ def test_physics_substeps_go_on_the_time_timeline(tmp_path):
     for i in range(3):
         rec.on_substep(0.01 * i, 1, {"Fridge_0/door": ([1.0, 2.0, 0.5 + i], [0, 0, 0, 1])})
     rec.close(None)
-    finish_pending()
     rows = read_rows(path := tmp_path / "p.rrd", timeline="time")
     door = rows["/world/physics/Fridge_0_door"]
     assert len(door) == 3 and [r["step"] for r in door] == [1, 1, 1]

@@ -16,9 +16,6 @@ blueprint, the tests and docs/replay.md agree.
 
 from __future__ import annotations
 
-import functools
-import tempfile
-from pathlib import Path
 from typing import Any
 
 # Entity paths.
@@ -79,36 +76,3 @@ def default_blueprint() -> Any:
         rrb.BlueprintPanel(state="collapsed"),
         collapse_panels=False,
     )
-
-
-@functools.cache
-def _blueprint_chunks(application_id: str) -> list:
-    """The default blueprint as rerun chunks, built once per process (it costs milliseconds to
-    build, which is a large share of a short kernel episode)."""
-    from rerun.chunk import RrdReader
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "default.rbl"
-        default_blueprint().save(application_id, path)
-        reader = RrdReader(path)
-        return reader.stream(store=reader.blueprints()[0]).to_chunks()
-
-
-def cached_blueprint_storage(application_id: str) -> Any:
-    """A fresh in-memory blueprint store holding the default blueprint, for `rr.save`'s
-    `default_blueprint` (None if this rerun version lacks the pieces; callers then pass the
-    blueprint itself)."""
-    try:
-        import rerun as rr
-        import rerun_bindings
-
-        stream = rr.RecordingStream._from_native(
-            rerun_bindings.new_blueprint(
-                application_id=application_id, make_default=False, make_thread_default=False,
-                default_enabled=True,
-            )
-        )  # fmt: skip
-        rr.send_chunks(_blueprint_chunks(application_id), recording=stream)
-        return stream.memory_recording().storage
-    except Exception:
-        return None

@@ -2,28 +2,32 @@
 
 `open_recorder(out_dir, entry, episode, kitchen, agent_spec)` returns an `EpisodeRecorder` whose
 `on_reset(state, agent)`, `on_step(prev_state, helper_action, state, agent)` and `close(record)`
-the runner calls. The recording streams to its file through rerun's file sink (`rr.save`) from the
-start: the static scene is written at once, and the per-step data is sent with columnar
-`send_columns` every `flush_every` steps (default 10) and at the end, so a crash keeps everything
-but the last few steps. `close` writes the footer (`rerun rrd verify` passes); a file cut short by
-a crash still reads with `rerun rrd verify --check-footers false`.
+the runner calls.
 
-Logging is batched because each rerun call and each entity has a fixed cost that would dominate the
-kernel's millisecond steps: a handful of entities hold many instances each (all fixture boxes in one
-batch, all objects in one point batch, both agents in one capsule batch), and rows are buffered per
-entity and sent as columns. The entity paths are in `benchmark.replay.blueprint`; what is logged:
+Writing. The recording is held as rerun chunks (`rerun.chunk.Chunk`, built column-wise with the
+same column API as `rr.send_columns`) and written with `ChunkStore.write_rrd` to a temporary file
+that atomically replaces the episode's `.rrd`, every `flush_every` steps (default 10) and at
+`close`. So the file on disk is always a complete recording, footer included (`rerun rrd verify`
+passes), of everything up to the last write: a crash loses at most the last `flush_every` steps of
+the episode in progress. Rows are buffered per entity and become one chunk per entity and write:
+rerun's per-call and per-chunk costs, and file-system operations, not the data, dominate next to
+the kernel's millisecond steps (a streaming `rr.save` file sink cost several times more per episode
+in thread hand-offs and writes on a busy machine). The layout (blueprint) is written once per
+directory as `smart-help-bench.rbl`, which `benchmark replay` opens with the recordings.
 
-* static: the kitchen's MJCF geometry, placement spots, fixture names, switch lights, the episode
-  description and the true capability vector;
+What is logged (entity paths in `benchmark.replay.blueprint`):
+* static: the kitchen's MJCF geometry (boxes labelled by owner), fixture names, placement spots,
+  the episode description (task, capability, goals and their necessity);
 * per step (timeline `step`; 0 = after reset, k = after the k-th step): object positions (carried
-  ones in the carrier's hand), agent bodies, facing arrows and the helper's view fan, the cells each
-  agent walked, sight lines from the helper's eye to every entity it sees, door panels (swung or
-  slid open) and switch colours when they change, the text log of both agents' actions (target,
-  success, walked cells, held object) and goal events (achieved, credited to whom, necessary or not,
-  the helper's reward for it, fall-backs, cooking, the end), state lanes (the true current goal,
-  held objects, doors and switches), the goal list with progress, reward / return / goal counts,
-  and the agent's `beliefs()` when it exposes them (bar charts, series, argmax lane next to the
-  truth, probability of the truth).
+  ones in the carrier's hand), door panels (swung or slid open) and switch lights, agent bodies and
+  facing arrows, the cells each agent walked, the helper's view fan and sight lines to every entity
+  it sees, the text log of both agents' actions (target, success, walked cells, held object) and of
+  goal events (achieved, credited to whom, necessary or not, the helper's reward for it, fall-backs,
+  cooking, the end, the result), state lanes (the true current goal, doors and switches), the goal
+  list with progress, reward / return / goal counts / failed helper actions, and the agent's
+  `beliefs()` when it exposes them (bar charts, series, the argmax lane next to the truth, the
+  probability given to the truth);
+* `on_substep` (physics backends): body poses on the `time` timeline.
 
 A recorder never raises into the episode: a failure is printed once and recording of that episode
 stops (the episode's result is unaffected).
@@ -31,8 +35,8 @@ stops (the episode's result is unaffected).
 
 from __future__ import annotations
 
-import contextlib
 import functools
+import os
 import re
 import sys
 import uuid
@@ -55,11 +59,8 @@ AGENTS = ("main", "helper")
 AGENT_COLORS = {"main": (70, 130, 230, 255), "helper": (245, 150, 40, 255)}
 CREDIT_NAMES = {T.NOBODY: "nobody", T.MAIN: "main", T.HELPER: "helper"}
 HAND_REACH = 0.25  # carried objects are drawn this far in front of the carrier (m)
-FLUSH_EVERY = 10  # steps between columnar sends of the buffered rows
-# Write the blueprint into every .rrd (self-contained files, a few ms per episode) rather than once
-# per directory as `BLUEPRINT_FILE` (which `benchmark replay` and `rerun DIR/*.rrd DIR/*.rbl` load).
-EMBED_BLUEPRINT = False
-BLUEPRINT_FILE = "smart-help-bench.rbl"
+FLUSH_EVERY = 10  # steps between writes of the file
+BLUEPRINT_FILE = "smart-help-bench.rbl"  # the layout, once per directory
 BODY_RADIUS, BODY_LENGTH = 0.16, 1.1  # agent capsules (m)
 METRIC_NAMES = (
     "step reward", "return", "goals achieved", "goals by helper", "goals by helper (necessary)",
@@ -93,8 +94,7 @@ def open_recorder(
     """A recorder writing `out_dir/<episode_filename(entry)>` (the directory is created)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    finish_pending()  # the previous episode's file
-    if not EMBED_BLUEPRINT and not (out / BLUEPRINT_FILE).exists():
+    if not (out / BLUEPRINT_FILE).exists():
         write_blueprint_file(out / BLUEPRINT_FILE)
     return EpisodeRecorder(out / episode_filename(entry), entry, episode, kitchen, agent_spec)
 
@@ -257,9 +257,9 @@ def _strip_array(strips: list[np.ndarray]) -> Any:
     return out
 
 
-def send_rows(rec: Any, rr: Any, rows: dict[tuple[str, Any], Rows]) -> None:
-    """Send every buffer as chunks in one call (the buffers of one entity with the same times
-    make one chunk): far cheaper than a `send_columns` call per entity."""
+def rows_to_chunks(rows: dict[tuple[str, Any], Rows]) -> list:
+    """Every buffer as chunks (the buffers of one entity with the same times make one chunk)."""
+    import rerun as rr
     from rerun.chunk import Chunk
 
     by_entity: dict[str, list[Rows]] = {}
@@ -277,8 +277,22 @@ def send_rows(rec: Any, rr: Any, rows: dict[tuple[str, Any], Rows]) -> None:
             for r in group:
                 index = [rr.TimeColumn(bp.STEP, sequence=r.times)]
                 chunks.append(Chunk.from_columns(entity, index, r.columns()))
-    if chunks:
-        rr.send_chunks(chunks, recording=rec)
+    return chunks
+
+
+def one_row(entity: str, step: int | None, *archetypes: Any, time_s: float | None = None) -> Any:
+    """A chunk of one row (static when `step` is None) holding the given archetypes."""
+    import rerun as rr
+    from rerun.chunk import Chunk
+
+    columns = []
+    for archetype in archetypes:
+        for batch in archetype.as_component_batches():
+            columns.append(batch.partition([len(batch.as_arrow_array())]))
+    index = [] if step is None else [rr.TimeColumn(bp.STEP, sequence=[int(step)])]
+    if time_s is not None:
+        index.append(rr.TimeColumn(bp.TIME, duration=[float(time_s)]))
+    return Chunk.from_columns(entity, index, columns)
 
 
 # ----------------------------------------------------------------------------- the recorder
@@ -295,7 +309,6 @@ class EpisodeRecorder:
         kitchen: Any,
         agent_spec: str,
         flush_every: int = FLUSH_EVERY,
-        embed_blueprint: bool = EMBED_BLUEPRINT,
     ):
         import rerun as rr
 
@@ -308,7 +321,6 @@ class EpisodeRecorder:
             agent_spec,
         )
         self.flush_every = max(1, int(flush_every))
-        self.embed_blueprint = embed_blueprint
         self.static = _kitchen_static(kitchen)
         self.names = kitchen.entity_name
         self.etype = np.asarray(kitchen.entity_type)
@@ -328,7 +340,9 @@ class EpisodeRecorder:
         self._lanes: dict[str, str] = {}  # lane entity -> last state logged
         self._rows: dict[tuple[str, Any], Rows] = {}
         self._since_flush = 0
-        self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4(), send_properties=False)
+        self._extra: list[Any] = []  # single-row chunks (beliefs, physics poses) not yet written
+        self.chunks: list[Any] = []  # everything written so far (the file is rewritten whole)
+        self.recording_id = str(uuid.uuid4())
         self._guard(self._open)
 
     # --------------------------------------------------------------- runner hooks
@@ -340,13 +354,11 @@ class EpisodeRecorder:
         self._guard(self._on_step, helper_action, state, agent)
 
     def close(self, record: dict[str, Any] | None = None) -> None:
-        """Send what is buffered and the episode's result; the file is then finished (footer) by
-        `finish_pending` (at the next recorder, at exit, or now in a worker process)."""
+        """Write what is buffered and the episode's result (the file is then complete)."""
         if self.closed:
             return
         self.closed = True
         self._guard(self._close, record)
-        _finish_later(self.rec)
 
     def on_substep(self, time_s: float, step: int, poses: dict[str, tuple[Any, Any]]) -> None:
         """For physics backends: body poses `{name: (xyz, quaternion xyzw)}` at simulated time
@@ -354,14 +366,10 @@ class EpisodeRecorder:
         the `time` timeline."""
 
         def log():
-            self.rec.set_time(bp.STEP, sequence=int(step))
-            self.rec.set_time(bp.TIME, duration=float(time_s))
             for name, (xyz, quat) in poses.items():
-                self.rec.log(
-                    f"{bp.PHYSICS}/{entity_part(name)}",
-                    self.rr.Transform3D(translation=np.asarray(xyz), quaternion=np.asarray(quat)),
-                )
-            self.rec.disable_timeline(bp.TIME)
+                pose = self.rr.Transform3D(translation=np.asarray(xyz), quaternion=np.asarray(quat))
+                path = f"{bp.PHYSICS}/{entity_part(name)}"
+                self._extra.append(one_row(path, step, pose, time_s=time_s))
 
         self._guard(log)
 
@@ -396,43 +404,40 @@ class EpisodeRecorder:
             self._lanes[lane] = value
             self._row(f"{bp.LANES}/{lane}", self.rr.StateChange).add(step, state=value)
 
+    def _log(self, entity: str, step: int | None, *archetypes: Any) -> None:
+        """One row now (written with the next flush)."""
+        self._extra.append(one_row(entity, step, *archetypes))
+
     def _flush(self) -> None:
-        send_rows(self.rec, self.rr, self._rows)
+        """Turn the buffers into chunks and rewrite the file with everything so far."""
+        from rerun.chunk import ChunkStore
+
+        self.chunks += rows_to_chunks(self._rows) + self._extra
+        self._extra = []
         self._since_flush = 0
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        ChunkStore.from_chunks(self.chunks).write_rrd(
+            tmp, application_id=APP_ID, recording_id=self.recording_id
+        )
+        os.replace(tmp, self.path)
 
     # --------------------------------------------------------------- static content
 
     def _open(self) -> None:
-        from benchmark.replay.blueprint import cached_blueprint_storage
+        from rerun.chunk import Chunk
 
-        rr, rec = self.rr, self.rec
-        storage = cached_blueprint_storage(APP_ID) if self.embed_blueprint else None
-        if storage is not None:  # the cached blueprint (see blueprint.py)
-            import rerun_bindings
-
-            rerun_bindings.save(
-                path=str(self.path), default_blueprint=storage, recording=rec.to_native(),
-                write_footer=True,
-            )  # fmt: skip
-        elif self.embed_blueprint:
-            rec.save(self.path, default_blueprint=bp.default_blueprint())
-        else:  # the directory's blueprint file (written by open_recorder) lays it out
-            rec.save(self.path)
-        e = self.entry
-        rec.send_recording_name(
+        rr = self.rr
+        e, ep = self.entry, self.episode
+        name = (
             f"{self.agent_spec} · kitchen {e['kitchen']} · {e['task']}/{e['capability_type']} "
             f"· seed {e['seed']} (#{e['index']})"
         )
-        rec.send_property(
-            "episode",
-            rr.AnyValues(
-                index=int(e["index"]), kitchen=int(e["kitchen"]), task=str(e["task"]),
-                capability_type=str(e["capability_type"]), seed=int(e["seed"]),
-                agent=str(self.agent_spec), n_goals=self.n_goals,
+        self.chunks = [
+            Chunk.from_columns(
+                "/__properties", [], rr.archetypes.RecordingInfo.columns(name=[name])
             ),
-        )  # fmt: skip
-        rr.send_chunks(self.static.chunks, recording=rec)
-        ep = self.episode
+            *self.static.chunks,
+        ]
         cap = np.asarray(ep.capability, np.float32)
         lines = [
             f"# Episode {e['index']}: kitchen {e['kitchen']} ({self.kitchen.shape}), {e['task']}",
@@ -449,11 +454,9 @@ class EpisodeRecorder:
                 for j, (name, nec) in enumerate(zip(self.goal_names, self.necessary, strict=True))
             ),
         ]
-        rec.log(
-            bp.EPISODE_DOC,
-            rr.TextDocument("\n".join(lines), media_type="text/markdown"),
-            static=True,
-        )
+        doc = rr.TextDocument("\n".join(lines), media_type="text/markdown")
+        self._log(bp.EPISODE_DOC, None, doc)
+        self._extra.append(self._property({}))
 
     # --------------------------------------------------------------- per step
 
@@ -501,8 +504,8 @@ class EpisodeRecorder:
         self._beliefs(k, agent, s)
         self.prev = s
         self._since_flush += 1
-        if self._since_flush >= self.flush_every:
-            self._flush()
+        if self._since_flush >= self.flush_every and not (s.terminated or s.truncated):
+            self._flush()  # (an ended episode is written by `close`, which follows)
 
     def _world(self, k: int, prev: Snapshot | None, s: Snapshot, moves) -> None:
         rr, st = self.rr, self.static
@@ -619,12 +622,11 @@ class EpisodeRecorder:
             return
         if not isinstance(beliefs, dict) or not beliefs:
             return
-        rr, rec = self.rr, self.rec
-        rec.set_time(bp.STEP, sequence=k)
+        rr = self.rr
         if not self._truth_logged:
             self._truth_logged = True
             cap = np.asarray(self.episode.capability, np.float64)
-            rec.log(f"{bp.TRUTH}/capability", rr.BarChart(cap), static=True)
+            self._log(f"{bp.TRUTH}/capability", None, rr.BarChart(cap))
         p = int(s.pointer)
         truth = {
             "goal": self.goal_names[p] if p < self.n_goals else None,
@@ -639,15 +641,18 @@ class EpisodeRecorder:
                     continue
                 labels = [a for a, _ in items]
                 arr = np.asarray([b for _, b in items], np.float64)
-                rec.log(f"{bp.BELIEF_BARS}/{name}", rr.BarChart(arr))
+                self._log(f"{bp.BELIEF_BARS}/{name}", k, rr.BarChart(arr))
                 self._lane(k, f"{name}/believed", labels[int(np.argmax(arr))])
                 if true_label is not None:
                     self._lane(k, f"{name}/true", str(true_label))
                     p_true = dict(items).get(str(true_label), 0.0)
-                    rec.log(f"{bp.BELIEFS}/{name}/p_true", rr.Scalars(p_true))
+                    self._log(f"{bp.BELIEFS}/{name}/p_true", k, rr.Scalars(p_true))
                 if len(items) <= 12:
-                    rec.log(
-                        f"{bp.BELIEFS}/{name}/values", rr.Scalars(arr), rr.SeriesLines(names=labels)
+                    self._log(
+                        f"{bp.BELIEFS}/{name}/values",
+                        k,
+                        rr.Scalars(arr),
+                        rr.SeriesLines(names=labels),
                     )
             elif isinstance(value, list | tuple | np.ndarray):
                 try:
@@ -656,11 +661,23 @@ class EpisodeRecorder:
                     continue
                 if not arr.size or not np.all(np.isfinite(arr)):
                     continue
-                rec.log(f"{bp.BELIEF_BARS}/{name}", rr.BarChart(arr))
+                self._log(f"{bp.BELIEF_BARS}/{name}", k, rr.BarChart(arr))
                 if arr.size <= 12:
-                    rec.log(f"{bp.BELIEFS}/{name}/values", rr.Scalars(arr))
+                    self._log(f"{bp.BELIEFS}/{name}/values", k, rr.Scalars(arr))
             elif _is_number(value):
-                rec.log(f"{bp.BELIEFS}/{name}", rr.Scalars(float(value)))
+                self._log(f"{bp.BELIEFS}/{name}", k, rr.Scalars(float(value)))
+
+    def _property(self, values: dict[str, Any], **extra: Any) -> Any:
+        """The `episode` recording property: the episode's identity (and, at the end, result)."""
+        from rerun.chunk import Chunk
+
+        e = self.entry
+        identity = {
+            "index": int(e["index"]), "kitchen": int(e["kitchen"]), "task": str(e["task"]),
+            "capability_type": str(e["capability_type"]), "seed": int(e["seed"]),
+            "agent": str(self.agent_spec), "n_goals": self.n_goals,
+        }  # fmt: skip
+        return Chunk.from_property("episode", self.rr.AnyValues(**{**identity, **values, **extra}))
 
     def _close(self, record: dict[str, Any] | None) -> None:
         last = int(self.prev.step) if self.prev is not None else 0
@@ -670,13 +687,12 @@ class EpisodeRecorder:
             keys = ("success", "length", "reward", "n_goals", "goals_achieved", "helper_goals",
                     "helper_necessary_goals", "n_necessary", "min_steps", "wall_s")  # fmt: skip
             summary = {k: record.get(k) for k in keys if k in record}
-            self._text(last, "result: " + ", ".join(f"{k} {v}" for k, v in summary.items()))
+            shown = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in summary.items()}
+            self._text(last, "result: " + ", ".join(f"{k} {v}" for k, v in shown.items()))
             if "beliefs" in record:
                 self._text(last, f"beliefs at the end: {record['beliefs']}", "DEBUG")
             values = {k: ("" if v is None else v) for k, v in summary.items()}
-            self.rec.send_property(
-                "result", self.rr.AnyValues(**values, error=record.get("error") or "")
-            )
+            self._extra.append(self._property(values, error=record.get("error") or ""))
         self._flush()
 
 
@@ -686,41 +702,6 @@ def _is_number(x: Any) -> bool:
         and not isinstance(x, bool)
         and bool(np.isfinite(x))
     )
-
-
-# ----------------------------------------------------------------------------- finishing files
-
-_PENDING: list[Any] = []  # recordings whose data is sent and whose file is being finished
-_ATEXIT = False
-
-
-def _finish_later(rec: Any) -> None:
-    """Finish a file (flush, footer, close) now in a worker process, else at the next recorder or
-    at exit, so the main process need not wait for rerun's writer thread after every episode."""
-    import multiprocessing
-
-    global _ATEXIT
-    with contextlib.suppress(Exception):
-        rec.flush(timeout_sec=0.0)  # start writing without waiting
-    _PENDING.append(rec)
-    if multiprocessing.parent_process() is not None:  # a pool worker may be terminated any time
-        finish_pending()
-    elif not _ATEXIT:
-        import atexit
-
-        atexit.register(finish_pending)
-        _ATEXIT = True
-
-
-def finish_pending() -> None:
-    """Finish every recording closed in this process (returns once their files are complete)."""
-    while _PENDING:
-        rec = _PENDING.pop(0)
-        try:
-            rec.flush()
-            rec.disconnect()
-        except Exception as e:  # pragma: no cover - the file sink failed
-            print(f"warning: finishing a recording failed: {e}", file=sys.stderr)
 
 
 # ----------------------------------------------------------------------------- per-kitchen cache
@@ -760,106 +741,108 @@ def _kitchen_static(kitchen: Any) -> KitchenStatic:
     return _STATIC[kitchen]
 
 
-def _build_static_chunks(kitchen: Any, st: KitchenStatic) -> list:
-    """Log the static scene into a scratch file and read it back as chunks (`rr.send_chunks`
-    then copies them into each recording for a fraction of the cost of logging them again)."""
-    import tempfile
+class _StaticLog:
+    """Collects static rows as chunks, with `RecordingStream.log`'s signature."""
 
+    def __init__(self) -> None:
+        self.chunks: list[Any] = []
+
+    def log(self, entity: str, *archetypes: Any, static: bool = True) -> None:
+        assert static
+        self.chunks.append(one_row(entity, None, *archetypes))
+
+
+def _build_static_chunks(kitchen: Any, st: KitchenStatic) -> list:
+    """The static scene as chunks, built once per kitchen (each recording then starts with
+    them instead of logging it again)."""
     import rerun as rr
-    from rerun.chunk import RrdReader
 
     g = st.geometry
     names = kitchen.entity_name
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "static.rrd"
-        rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4(), send_properties=False)
-        rec.save(path)
-        # The world entity: its axes, all the kitchen's boxes in one batch (labels name each box's
-        # owner on hover), fixture names above their tops and the placement spots.
-        parts: list[Any] = [rr.ViewCoordinates.RIGHT_HAND_Z_UP]
-        boxes = [(o, grp) for o, grp in g.groups.items() if len(grp.boxes["centers"])]
-        if boxes:
-            cat_ = lambda f: np.concatenate([grp.boxes[f] for _, grp in boxes])  # noqa: E731
-            labels = [o for o, grp in boxes for _ in range(len(grp.boxes["centers"]))]
-            parts.append(
-                rr.Boxes3D(
-                    centers=cat_("centers"), half_sizes=cat_("half_sizes"),
-                    quaternions=cat_("quaternions"), colors=cat_("colors"), labels=labels,
-                    show_labels=False, fill_mode="solid",
-                )
-            )  # fmt: skip
-        tops, labels = [], []
-        for f in range(kitchen.n_fixtures):
-            grp = g.groups.get(names[f])
-            if grp is None or not len(grp.boxes["centers"]):
-                continue
-            top = grp.boxes["centers"][:, 2] + grp.boxes["half_sizes"][:, 2]
-            j = int(np.argmax(top))
-            tops.append([*grp.boxes["centers"][j, :2], top[j] + 0.06])
-            labels.append(names[f])
-        spots = np.concatenate(list(g.spots.values())) if g.spots else np.zeros((0, 3))
-        n_t, n_s = len(tops), len(spots)
-        if n_t + n_s:
-            parts.append(
-                rr.Points3D(
-                    np.concatenate([np.reshape(tops, (-1, 3)), spots]),
-                    radii=[0.004] * n_t + [0.012] * n_s,
-                    colors=[(255, 255, 255, 255)] * n_t + [(40, 200, 80, 160)] * n_s,
-                    labels=labels + [""] * n_s,
-                )
+    rec = _StaticLog()
+    # The world entity: its axes, all the kitchen's boxes in one batch (labels name each box's
+    # owner on hover), fixture names above their tops and the placement spots.
+    parts: list[Any] = [rr.ViewCoordinates.RIGHT_HAND_Z_UP]
+    boxes = [(o, grp) for o, grp in g.groups.items() if len(grp.boxes["centers"])]
+    if boxes:
+        cat_ = lambda f: np.concatenate([grp.boxes[f] for _, grp in boxes])  # noqa: E731
+        labels = [o for o, grp in boxes for _ in range(len(grp.boxes["centers"]))]
+        parts.append(
+            rr.Boxes3D(
+                centers=cat_("centers"), half_sizes=cat_("half_sizes"),
+                quaternions=cat_("quaternions"), colors=cat_("colors"), labels=labels,
+                show_labels=False, fill_mode="solid",
             )
-        rec.log(bp.WORLD, *parts, static=True)
-        for i, (owner, grp) in enumerate(g.groups.items()):
-            _log_other_shapes(rec, f"{bp.WORLD}/shapes{i}", grp, owner)
-        # Doors (panels posed per step) and switch lights (coloured per step).
-        fixture_parts: list[Any] = []
-        if g.doors:
-            half = np.concatenate([d.half_sizes for d in g.doors.values()])
-            colors = np.concatenate(
-                [np.repeat(d.color[None], len(d.centers), 0) for d in g.doors.values()]
+        )  # fmt: skip
+    tops, labels = [], []
+    for f in range(kitchen.n_fixtures):
+        grp = g.groups.get(names[f])
+        if grp is None or not len(grp.boxes["centers"]):
+            continue
+        top = grp.boxes["centers"][:, 2] + grp.boxes["half_sizes"][:, 2]
+        j = int(np.argmax(top))
+        tops.append([*grp.boxes["centers"][j, :2], top[j] + 0.06])
+        labels.append(names[f])
+    spots = np.concatenate(list(g.spots.values())) if g.spots else np.zeros((0, 3))
+    n_t, n_s = len(tops), len(spots)
+    if n_t + n_s:
+        parts.append(
+            rr.Points3D(
+                np.concatenate([np.reshape(tops, (-1, 3)), spots]),
+                radii=[0.004] * n_t + [0.012] * n_s,
+                colors=[(255, 255, 255, 255)] * n_t + [(40, 200, 80, 160)] * n_s,
+                labels=labels + [""] * n_s,
             )
-            door_labels = [names[f] for f, d in g.doors.items() for _ in range(len(d.centers))]
-            fixture_parts.append(
-                rr.Boxes3D.from_fields(
-                    half_sizes=half, colors=colors, labels=door_labels, show_labels=False,
-                    fill_mode="solid",
-                )
-            )  # fmt: skip
-        if g.switches:
-            fixture_parts.append(
-                rr.Points3D.from_fields(
-                    positions=np.stack(list(g.switches.values())), radii=0.035,
-                    labels=[names[f] for f in g.switches], show_labels=False,
-                )
-            )  # fmt: skip
-        if fixture_parts:
-            rec.log(bp.FIXTURES, *fixture_parts, static=True)
-        etype = np.asarray(kitchen.entity_type)
-        obj_colors = _OBJECT_PALETTE[(etype[st.objects] - 1) % len(_OBJECT_PALETTE)]
-        rec.log(
-            bp.OBJECTS,
+        )
+    rec.log(bp.WORLD, *parts, static=True)
+    for i, (owner, grp) in enumerate(g.groups.items()):
+        _log_other_shapes(rec, f"{bp.WORLD}/shapes{i}", grp, owner)
+    # Doors (panels posed per step) and switch lights (coloured per step).
+    fixture_parts: list[Any] = []
+    if g.doors:
+        half = np.concatenate([d.half_sizes for d in g.doors.values()])
+        colors = np.concatenate(
+            [np.repeat(d.color[None], len(d.centers), 0) for d in g.doors.values()]
+        )
+        door_labels = [names[f] for f, d in g.doors.items() for _ in range(len(d.centers))]
+        fixture_parts.append(
+            rr.Boxes3D.from_fields(
+                half_sizes=half, colors=colors, labels=door_labels, show_labels=False,
+                fill_mode="solid",
+            )
+        )  # fmt: skip
+    if g.switches:
+        fixture_parts.append(
             rr.Points3D.from_fields(
-                labels=[names[i] for i in st.objects], colors=obj_colors, radii=0.045,
-                show_labels=True,
-            ),
-            static=True,
+                positions=np.stack(list(g.switches.values())), radii=0.035,
+                labels=[names[f] for f in g.switches], show_labels=False,
+            )
         )  # fmt: skip
-        colors = [AGENT_COLORS[a] for a in AGENTS]
-        rec.log(
-            bp.AGENTS,
-            rr.Capsules3D.from_fields(
-                lengths=[BODY_LENGTH] * 2, radii=[BODY_RADIUS] * 2, colors=colors,
-                labels=list(AGENTS), show_labels=True, fill_mode="solid",
-            ),
-            rr.Arrows3D.from_fields(colors=colors, radii=0.025),
-            static=True,
-        )  # fmt: skip
-        rec.log(bp.SIGHT, rr.LineStrips3D.from_fields(colors=[SIGHT_COLOR], radii=0.006), static=True)  # fmt: skip
-        rec.log(bp.METRICS, rr.SeriesLines(names=list(METRIC_NAMES)), static=True)
-        rec.flush()
-        rec.disconnect()
-        reader = RrdReader(path)
-        return reader.stream().to_chunks()
+    if fixture_parts:
+        rec.log(bp.FIXTURES, *fixture_parts, static=True)
+    etype = np.asarray(kitchen.entity_type)
+    obj_colors = _OBJECT_PALETTE[(etype[st.objects] - 1) % len(_OBJECT_PALETTE)]
+    rec.log(
+        bp.OBJECTS,
+        rr.Points3D.from_fields(
+            labels=[names[i] for i in st.objects], colors=obj_colors, radii=0.045,
+            show_labels=True,
+        ),
+        static=True,
+    )  # fmt: skip
+    colors = [AGENT_COLORS[a] for a in AGENTS]
+    rec.log(
+        bp.AGENTS,
+        rr.Capsules3D.from_fields(
+            lengths=[BODY_LENGTH] * 2, radii=[BODY_RADIUS] * 2, colors=colors,
+            labels=list(AGENTS), show_labels=True, fill_mode="solid",
+        ),
+        rr.Arrows3D.from_fields(colors=colors, radii=0.025),
+        static=True,
+    )  # fmt: skip
+    rec.log(bp.SIGHT, rr.LineStrips3D.from_fields(colors=[SIGHT_COLOR], radii=0.006), static=True)  # fmt: skip
+    rec.log(bp.METRICS, rr.SeriesLines(names=list(METRIC_NAMES)), static=True)
+    return rec.chunks
 
 
 def _log_other_shapes(rec: Any, path: str, grp: geo.GeomGroup, owner: str) -> None:
