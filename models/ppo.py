@@ -244,7 +244,7 @@ class PPO:
         self.policy_cfg = policy_cfg
         self.policy = HelpPolicy(policy_cfg)
         self.opponent, self.opponent_params = opponent, opponent_params
-        self._updates: dict[PPOConfig, Callable] = {}
+        self._updates: dict[Any, Callable] = {}
 
     # ---- setup
     def _env_cfg(self, ppo: PPOConfig) -> bconfig.EnvConfig:
@@ -313,8 +313,10 @@ class PPO:
 
     def rollout(self, rs: RunnerState, ppo: PPOConfig):
         """Jitted rollout alone: (state, trajectory [T, B], initial LSTM state, last value)."""
-        fn = jax.jit(functools.partial(self._rollout, ppo=ppo))
-        return fn(rs, self.bank, self.pool, self.opponent_params)
+        key = ("rollout", ppo)
+        if key not in self._updates:
+            self._updates[key] = jax.jit(functools.partial(self._rollout, ppo=ppo))
+        return self._updates[key](rs, self.bank, self.pool, self.opponent_params)
 
     def sequence_outputs(self, params, traj: Transition, carry0):
         """Re-scan the policy over a trajectory's steps from `carry0` with its `start` flags:

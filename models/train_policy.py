@@ -411,6 +411,7 @@ def train(
         "init_from": init_note,
         "overrides": overrides,
         "phases_cut_by_time_limit": cut,
+        "opponent_sha256": _opponent_hash(cfg["opponent"]),
         "device": str(jax.devices()[0].device_kind),
         "final": rows[-1] if rows else None,
     }
@@ -424,6 +425,18 @@ def train(
     log(f"{name}: {prog['total_update']} updates, {prog['env_steps']:,} env steps in "
         f"{prog['wall_s']:.0f} s -> {ckpt}")  # fmt: skip
     return ckpt
+
+
+def _opponent_hash(spec: dict | None) -> str | None:
+    """sha256 of the opponent checkpoint a config uses (the policy depends on its features)."""
+    if spec is None or "init" in spec:
+        return None
+    import hashlib
+
+    from models.opponent import DEFAULT_CHECKPOINT
+
+    path = Path(spec.get("checkpoint") or DEFAULT_CHECKPOINT)
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 
 def _progress(enabled: bool):

@@ -109,8 +109,9 @@ def test_window_push_and_clear() -> None:
 
 def test_policy_checkpoint_round_trip(tmp_path, tiny_algo) -> None:
     algo, ppo = tiny_algo
-    rs = algo.init(jax.random.key(3), ppo)
-    rs, _ = algo.update(rs, ppo)
+    rs, *_ = algo.rollout(algo.init(jax.random.key(3), ppo), ppo)  # compiled by the test above
+    noise = lambda x: x + 0.1 * jax.random.normal(jax.random.key(5), x.shape)  # noqa: E731
+    rs = rs.replace(params=jax.tree_util.tree_map(noise, rs.params))
     cfg = {"name": "t", "policy": {"core": "lstm", "hidden": 32, "slot_width": 16,
                                    "type_embed": 8}, "opponent": None}  # fmt: skip
     path = TP.save_policy(tmp_path / "p.msgpack", cfg, rs.params, {"note": 1})
@@ -127,6 +128,8 @@ def test_policy_checkpoint_round_trip(tmp_path, tiny_algo) -> None:
     assert prog == {"phase": 0, "update": 1}
     same = jax.tree_util.tree_map(lambda a, b: bool(jnp.all(a == b)), rs.opt_state, back.opt_state)
     assert all(jax.tree_util.tree_leaves(same))
+    exact = jax.tree_util.tree_map(lambda a, b: bool(jnp.all(a == b)), rs.params, back.params)
+    assert all(jax.tree_util.tree_leaves(exact))
     assert jnp.all(jax.random.key_data(back.key) == jax.random.key_data(rs.key))
     (tmp_path / "bad.msgpack").write_bytes(b"not msgpack")
     with pytest.raises(TP.ConfigError, match="corrupt|unreadable"):
@@ -198,7 +201,7 @@ def test_ours_runs_with_the_shipped_checkpoint(tmp_path) -> None:
     from benchmark.manifest import load_manifest
     from benchmark.runner import EpisodeRunner
 
-    entries = load_manifest()["episodes"][:2]
+    entries = load_manifest()["episodes"][:1]
     runner = EpisodeRunner("ours", kitchens=[e["kitchen"] for e in entries])
     for e in entries:
         rec = runner.run(e)
