@@ -489,7 +489,7 @@ def save_confusion_png(conf: np.ndarray, path: str | Path, title: str) -> Path:
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -569,6 +569,9 @@ def evaluate_predictor(
     return {
         "n_episodes": int(len(eps)),
         "n_windows": n_steps,
+        "n_seen_windows": len(hits["kind_seen"]),
+        "n_object_windows": len(hits["object"]),
+        "n_receptacle_windows": len(hits["receptacle"]),
         "goal_kind_accuracy": mean(hits["kind"]),
         "goal_kind_accuracy_seen": mean(hits["kind_seen"]),
         "object_accuracy": mean(hits["object"]),
