@@ -26,8 +26,7 @@ weight, force) is left to the physics.
 
 from __future__ import annotations
 
-import math
-
+import jax
 import mujoco
 import numpy as np
 
@@ -36,11 +35,13 @@ from benchmark import config
 from benchmark.physics import params as P
 from benchmark.physics import readback as rb
 from benchmark.physics.arena import KitchenScene
+from benchmark.world import rules
 from benchmark.world import types as T
 from benchmark.world.rules import HAND_HEIGHT
 
 F, N, S = cat.MAX_FIXTURES, cat.N_SLOTS, cat.MAX_SPOTS
 CHUNK = 3  # substeps between early-exit checks
+_OFF32 = rb._OBJ_OFF.astype(np.float32)
 
 
 class Sym:
@@ -64,19 +65,21 @@ def locate(kitchen, s: Sym, t: int) -> dict:
     closed = lambda x: x >= 0 and openable[s.etype[x]] and not s.is_open[x]  # noqa: E731
     enclosed = (p1 >= 0 and closed(p1)) or (p1_obj and q >= 0 and closed(q))
     holder_any = holder if holder > 0 else (q_holder if p1_obj else 0)
+    # float32 throughout, as the kernel computes it (the facing direction is derived from it).
+    off = lambda: _OFF32[s.etype[p1], max(int(s.spot[t]), 0)]  # noqa: E731
     if t < F:
-        pos = np.asarray(kitchen.fixture_pos[t], np.float64)
+        pos = np.asarray(kitchen.fixture_pos[t], np.float32)
     elif holder_any > 0:
         xy = kitchen.cell_xy[s.agent_cell[holder_any - 1]]
-        pos = np.array([xy[0], xy[1], HAND_HEIGHT])
+        pos = np.array([xy[0], xy[1], HAND_HEIGHT], np.float32)
         if holder == 0:
-            pos = pos + rb._OBJ_OFF[s.etype[p1], max(int(s.spot[t]), 0)]
+            pos = pos + off()
     else:
         f = q if p1_obj else p1
         k = int(s.spot[p1]) if p1_obj else int(s.spot[t])
-        pos = np.asarray(kitchen.spot_pos[max(f, 0), max(k, 0)], np.float64)
+        pos = np.asarray(kitchen.spot_pos[max(f, 0), max(k, 0)], np.float32)
         if p1_obj:
-            pos = pos + rb._OBJ_OFF[s.etype[p1], max(int(s.spot[t]), 0)]
+            pos = pos + off()
     return dict(pos=pos, root_fixture=root_fixture, root_holder=root_holder, enclosed=enclosed,
                 holder=holder)  # fmt: skip
 
@@ -94,11 +97,13 @@ def free_spot(kitchen, s: Sym, r: int) -> tuple[int, float]:
     return -1, 0.0
 
 
+_kernel_yaw = jax.jit(rules._yaw_to)
+
+
 def yaw_to(src, dst, default: float) -> float:
-    d = np.asarray(dst[:2], np.float64) - np.asarray(src[:2], np.float64)
-    if float(d @ d) <= 1e-8:
-        return float(default)
-    return float(np.float32(math.atan2(d[1], d[0])))
+    """The kernel's own facing rule (float32, bit for bit: yaw decides the FOV test)."""
+    f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    return float(_kernel_yaw(f32(src[:2]), f32(dst[:2]), f32(default)))
 
 
 class Planner:
