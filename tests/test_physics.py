@@ -263,3 +263,23 @@ def test_two_agents_loads_on_one_cell_do_not_collide(world):
     after = sym_of(scene, kitchen)
     assert after.held[0] == cup and after.held[1] == plate and after.parent[knife] == plate
     assert np.allclose(rb.object_pos(scene, knife) - rb.object_pos(scene, plate), rel, atol=0.01)
+
+
+def test_hand_over_needs_only_the_weight_limit(world):
+    env, kitchen, scene, planner = world
+    cup = slots(kitchen, "Cup")[0]
+    helper = np.array([2.0, 2.0, 1, 1, 1, 1])
+    p = int(sym_of(scene, kitchen).parent[cup])
+    if cat.IS_OPENABLE[kitchen.entity_type[p]]:
+        assert act(planner, scene, kitchen, T.OPEN, p, FULL)
+    assert act(planner, scene, kitchen, T.PICKUP, cup, helper, agent=1)
+    # The helper presents the 1 kg cup; a person with beta = 0.1 cannot take its weight.
+    assert not act(planner, scene, kitchen, T.PICKUP, cup, limited(1, 0.1))
+    s = sym_of(scene, kitchen)
+    assert s.held[1] == cup and s.held[0] == -1
+    # A short person (alpha = 0.2: reach 0.7 m) with beta = 1 takes it: it is presented low enough.
+    short = limited(0, 0.2)
+    assert act(planner, scene, kitchen, T.PICKUP, cup, short)
+    s = sym_of(scene, kitchen)
+    assert s.held[0] == cup and s.held[1] == -1
+    assert rb.object_pos(scene, cup)[2] <= 0.7 + 0.05

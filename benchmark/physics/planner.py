@@ -229,13 +229,17 @@ class Planner:
             return False
         self._weld(a, t, True)
         if from_other:
-            self._weld(other, t, False)
+            held_at = {o: self.d.qpos[sc.obj_qadr[o] : sc.obj_qadr[o] + 7].copy() for o in carry_t}
+            self.d.eq_active[sc.weld[other, t]] = 0
         rose = self._lift(a, t, float(target[2]), carry_t)
         if not rose:
             self._weld(a, t, False)
-            if from_other:  # the holder never let go of its weight
-                self._set_hand(other, self.hand_pos(other), [])
-                self._weld(other, t, True)
+            if from_other:  # the holder never let go of its weight: it still holds it as before
+                for o, q in held_at.items():
+                    self.d.qpos[sc.obj_qadr[o] : sc.obj_qadr[o] + 7] = q
+                    self.d.qvel[sc.obj_dadr[o] : sc.obj_dadr[o] + 6] = 0.0
+                self.d.eq_active[sc.weld[other, t]] = 1
+                mujoco.mj_kinematics(self.m, self.d)
             self._set_hand(a, (*self.base_xy(a), self.rest_height(a)), [])
             self._step(P.FAILED_LIFT_SETTLE_STEPS)
             return False
