@@ -498,4 +498,8 @@ def main() -> None:  # pragma: no cover
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # Run as `python -m benchmark.cli`, this file is `__main__` and the plugins register their
+    # commands on the importable `benchmark.cli`; dispatch through that one.
+    from benchmark.cli import main as _main
+
+    sys.exit(_main())
