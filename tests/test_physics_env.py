@@ -89,6 +89,15 @@ def test_parity_with_random_and_oracle_helpers():
     assert report["continuous"]["position"]["within_tol"] >= 0.95
 
 
+@pytest.mark.slow
+def test_parity_on_training_episodes():
+    """Random capability levels (not only the test levels) on train kitchens."""
+    from benchmark.physics.parity import run_parity, sample_episodes
+
+    report = run_parity(sample_episodes(30, kitchens=range(20), split="train"))
+    assert report["discrete_agreement"] >= 0.99, report["first_divergence"][:5]
+
+
 def test_parity_command_writes_report(tmp_path):
     from benchmark.cli import app
 
