@@ -37,10 +37,12 @@ def _check_contract(env, max_steps: int = 30, at_last=None):
     return ts, n
 
 
-def test_make_env_physics_backend_contract():
-    from benchmark.dmenv import make_env
+@pytest.mark.parametrize("backend", ["kernel", "physics"])
+def test_make_env_backend_contract(backend):
+    from benchmark import make_env
 
-    env = make_env(20, "MakeCoffee", "height", seed=0, backend="physics")
+    env = make_env(20, "MakeCoffee", "height", seed=0, backend=backend)
+    assert env.backend == backend
     assert env.action_spec().num_values == 289
 
     def at_last(env, ts):
