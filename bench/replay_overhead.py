@@ -1,21 +1,25 @@
 """Cost of recording every episode with rerun (`--record DIR --record-episodes all`) on the kernel.
 
-    python bench/replay_overhead.py [--agent oracle_necessary] [--episodes 60] [--repeats 3] [--dir D]
+    python bench/replay_overhead.py [--agent oracle_necessary] [--seeds 3] [--episodes N]
+                                    [--repeats 2] [--dir D]
 
-Runs `benchmark.runner.evaluate` on the first `--episodes` protocol episodes (seed 0, all test
-kitchens; in manifest order) with and without recording, alternating the two `--repeats` times in
+Runs `benchmark.runner.evaluate` on the protocol's episodes (the 420 of `--seeds 3`, or the first
+`--episodes` of them in manifest order) with and without recording, alternating the two `--repeats` times in
 the same process after one warm-up of each (JAX compilation, kitchen geometry), and reports the
 ratio of the best times: recorded / plain (the issue asks for at most 1.5). Each timed `evaluate` is
 a whole run as `benchmark run` does it: the manifest check, building the environment, the episodes,
 and `episodes.jsonl` appended and fsynced per episode; the recorded run also writes one .rrd per
 episode (their mean size is reported), all into a temporary directory under `--dir` (default: the
 system's). On a machine whose disk is saturated by other jobs, `--dir /dev/shm` (tmpfs) measures
-the recording's own cost rather than the disk's queue (both runs then write to memory).
+the recording's own cost rather than the disk's queue (both runs then write to memory). The
+process CPU times (all threads) are reported too (`cpu_ratio`), with the load average: on a shared
+machine the wall-clock ratio moves with the other jobs.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -29,8 +33,9 @@ from bench.common import emit  # noqa: E402
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--agent", default="oracle_necessary")
-    ap.add_argument("--episodes", type=int, default=60)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--episodes", type=int, default=0, help="the first N episodes (0 = all)")
+    ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--dir", default=None, help="where the runs write (a temporary directory)")
     args = ap.parse_args()
 
@@ -39,18 +44,21 @@ def main() -> None:
     from benchmark.runner import RecordOptions, evaluate
 
     enable_compilation_cache()
-    entries = mf.select(mf.load_manifest(), 1)[: args.episodes]
+    entries = mf.select(mf.load_manifest(), args.seeds)
+    entries = entries[: args.episodes] if args.episodes else entries
     kitchens = sorted({e["kitchen"] for e in entries})
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
 
         def run(record: bool, tag: str) -> float:
             out = Path(tmp) / tag
             rec = RecordOptions(str(out / "rrd"), "all") if record else None
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             result = evaluate(
-                args.agent, seeds=1, kitchens=kitchens, manifest=man_path, out_dir=out, record=rec
-            )
+                args.agent, seeds=args.seeds, kitchens=kitchens, manifest=man_path, out_dir=out,
+                record=rec,
+            )  # fmt: skip
             dt = time.perf_counter() - t0
+            cpu.append(time.process_time() - c0)
             assert len(result.records) == len(entries), len(result.records)
             if record:
                 files = list((out / "rrd").glob("*.rrd"))
@@ -69,12 +77,16 @@ def main() -> None:
         man_path.write_text(json.dumps(small))
 
         sizes: list[int] = []
+        cpu: list[float] = []
         run(False, "warm_plain")
         run(True, "warm_rec")
         plain, recorded = [], []
+        plain_cpu, recorded_cpu = [], []
         for i in range(args.repeats):
             plain.append(run(False, f"plain{i}"))
+            plain_cpu.append(cpu[-1])
             recorded.append(run(True, f"rec{i}"))
+            recorded_cpu.append(cpu[-1])
             print(f"repeat {i}: plain {plain[-1]:.2f} s, recorded {recorded[-1]:.2f} s", flush=True)
     base, value = min(plain), min(recorded)
     n = len(entries)
@@ -96,6 +108,10 @@ def main() -> None:
         recorded_s=recorded,
         kib_per_episode=round(sizes[-1] / n / 1024, 1),
         output_dir=args.dir or tempfile.gettempdir(),
+        plain_cpu_s=plain_cpu,
+        recorded_cpu_s=recorded_cpu,
+        cpu_ratio=min(recorded_cpu) / min(plain_cpu),
+        load_average=os.getloadavg()[0],
     )
 
 

@@ -301,6 +301,22 @@ def test_agent_without_beliefs_and_agent_error(runner):
     assert _rrd_verify(path).returncode == 0
 
 
+def test_a_broken_recorder_never_raises_into_the_episode(tmp_path, capsys):
+    import dataclasses
+
+    from benchmark.kitchens import load_kitchen
+    from benchmark.replay.recorder import EpisodeRecorder
+
+    entry = _entries()[EPISODE_INDEX]
+    broken = dataclasses.replace(load_kitchen(KITCHEN), mjcf_xml="<mujoco><worldbody>")
+    rec = EpisodeRecorder(tmp_path / "b.rrd", entry, mf.episode_of(entry), broken, "x")
+    rec.on_reset(object(), None)
+    rec.on_step(object(), 0, object(), None)
+    rec.close({"length": 1})
+    assert rec.failed and not (tmp_path / "b.rrd").exists()
+    assert capsys.readouterr().err.count("warning: recording b.rrd stopped") == 1
+
+
 def test_a_crash_keeps_what_was_written(tmp_path):
     """A process that dies mid-episode (no close) leaves a complete file with the static scene
     and every step written so far (the file is rewritten every `FLUSH_EVERY` steps)."""

@@ -1,14 +1,16 @@
 """The default viewer layout of an episode recording (a rerun blueprint).
 
     +------------------------------+----------------------------+
-    |                              | state timeline: goals,     |
-    |  3D kitchen (`world`)        | doors/switches, held items,|
-    |                              | true vs believed goal      |
+    |                              | state timeline: true goal, |
+    |  3D kitchen (`world`)        | doors and switches, true   |
+    |                              | vs believed goal           |
     |                              +----------------------------+
     |                              | plots: metrics | beliefs   |
-    +--------------+---------------+----------------------------+
+    +------------------------------+----------------------------+
     | action & goal log (`log`)    | goal list | episode        |
     +------------------------------+----------------------------+
+    | time panel (timeline `step`)                              |
+    +-----------------------------------------------------------+
 
 Every entity path the recorder writes is listed here as a constant so that the recorder, the
 blueprint, the tests and docs/replay.md agree.
@@ -19,8 +21,8 @@ from __future__ import annotations
 from typing import Any
 
 # Entity paths.
-WORLD = "world"
-KITCHEN = "world/kitchen"  # static: MJCF geometry (Boxes3D, labels = owners), names and spots
+WORLD = "world"  # static: axes, MJCF geometry (Boxes3D, labels = owners), names and spots
+WALLS = "world/walls"  # static: the room's walls, see-through
 FIXTURES = "world/kitchen/fixtures"  # door/drawer panels (Boxes3D) and switch lights (Points3D)
 OBJECTS = "world/objects"  # every object as a labelled point, per step
 AGENTS = "world/agents"  # bodies (Capsules3D), facing (Arrows3D), helper's view fan and the
@@ -49,6 +51,8 @@ def default_blueprint() -> Any:
         name="kitchen",
         background=[32, 34, 38],
         line_grid=rrb.LineGrid3D(visible=False),
+        # From above the south wall of a typical (4-5.5 m) room; drag to orbit.
+        eye_controls=rrb.EyeControls3D(position=[2.5, -2.6, 5.6], look_target=[2.5, 2.4, 0.5]),
     )
     lanes = rrb.StateTimelineView(origin=LANES, name="state timeline")
     plots = rrb.Tabs(

@@ -92,10 +92,18 @@ def open_recorder(
     out_dir: str | Path, entry: dict[str, Any], episode: Any, kitchen: Any, agent_spec: str
 ) -> EpisodeRecorder:
     """A recorder writing `out_dir/<episode_filename(entry)>` (the directory is created)."""
+    from benchmark.runner import RunError
+
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise RunError(f"--record {out}: cannot create the directory ({e.strerror or e})") from None
     if not (out / BLUEPRINT_FILE).exists():
-        write_blueprint_file(out / BLUEPRINT_FILE)
+        try:
+            write_blueprint_file(out / BLUEPRINT_FILE)
+        except Exception as e:  # the layout is a convenience: never fail the run for it
+            print(f"warning: could not write {out / BLUEPRINT_FILE}: {e}", file=sys.stderr)
     return EpisodeRecorder(out / episode_filename(entry), entry, episode, kitchen, agent_spec)
 
 
@@ -321,6 +329,16 @@ class EpisodeRecorder:
             agent_spec,
         )
         self.flush_every = max(1, int(flush_every))
+        self.failed = False
+        self.closed = False
+        try:
+            self._setup(kitchen, episode)
+        except Exception as e:  # e.g. a kitchen whose MJCF does not compile: no recording
+            self._fail(e)
+            return
+        self._guard(self._open)
+
+    def _setup(self, kitchen: Any, episode: Any) -> None:
         self.static = _kitchen_static(kitchen)
         self.names = kitchen.entity_name
         self.etype = np.asarray(kitchen.entity_type)
@@ -330,8 +348,6 @@ class EpisodeRecorder:
         self.goal_names = episode.goal_strings(kitchen)
         mentioned = {int(x) for x in self.goals[:, 1:].ravel() if 0 <= x < F}
         self.lane_fixtures = {f for f in self.static.state_fixtures if f in mentioned}
-        self.failed = False
-        self.closed = False
         self.prev: Snapshot | None = None
         self.initial: Snapshot | None = None
         self.total_reward = 0.0
@@ -343,7 +359,6 @@ class EpisodeRecorder:
         self._extra: list[Any] = []  # single-row chunks (beliefs, physics poses) not yet written
         self.chunks: list[Any] = []  # everything written so far (the file is rewritten whole)
         self.recording_id = str(uuid.uuid4())
-        self._guard(self._open)
 
     # --------------------------------------------------------------- runner hooks
 
@@ -381,11 +396,14 @@ class EpisodeRecorder:
         try:
             fn(*args)
         except Exception as e:
-            self.failed = True
-            print(
-                f"warning: recording {self.path.name} stopped: {type(e).__name__}: {e}",
-                file=sys.stderr,
-            )
+            self._fail(e)
+
+    def _fail(self, e: Exception) -> None:
+        self.failed = True
+        print(
+            f"warning: recording {self.path.name} stopped: {type(e).__name__}: {e}",
+            file=sys.stderr,
+        )
 
     def _row(self, entity: str, archetype: Any, batched: bool = False) -> Rows:
         rows = self._rows.get((entity, archetype))
@@ -763,7 +781,7 @@ def _build_static_chunks(kitchen: Any, st: KitchenStatic) -> list:
     # The world entity: its axes, all the kitchen's boxes in one batch (labels name each box's
     # owner on hover), fixture names above their tops and the placement spots.
     parts: list[Any] = [rr.ViewCoordinates.RIGHT_HAND_Z_UP]
-    boxes = [(o, grp) for o, grp in g.groups.items() if len(grp.boxes["centers"])]
+    boxes = [(o, grp) for o, grp in g.groups.items() if len(grp.boxes["centers"]) and o != "walls"]
     if boxes:
         cat_ = lambda f: np.concatenate([grp.boxes[f] for _, grp in boxes])  # noqa: E731
         labels = [o for o, grp in boxes for _ in range(len(grp.boxes["centers"]))]
@@ -795,6 +813,17 @@ def _build_static_chunks(kitchen: Any, st: KitchenStatic) -> list:
             )
         )
     rec.log(bp.WORLD, *parts, static=True)
+    walls = g.groups.get("walls")
+    if walls is not None and len(walls.boxes["centers"]):  # see-through, so the room is visible
+        w = walls.boxes
+        rec.log(
+            bp.WALLS,
+            rr.Boxes3D(
+                centers=w["centers"], half_sizes=w["half_sizes"], quaternions=w["quaternions"],
+                colors=[(230, 230, 220, 40)], fill_mode="transparentfillmajorwireframe",
+            ),
+            static=True,
+        )  # fmt: skip
     for i, (owner, grp) in enumerate(g.groups.items()):
         _log_other_shapes(rec, f"{bp.WORLD}/shapes{i}", grp, owner)
     # Doors (panels posed per step) and switch lights (coloured per step).
