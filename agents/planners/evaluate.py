@@ -7,8 +7,8 @@ Each episode is run on the kernel with a driving helper (`--helper`, any agent s
 of every state (`update`) and after each update its most probable goal is compared with the main
 agent's true current goal in that state (the goal at the true pointer; states past the last goal are
 skipped), and its most probable capability type with the episode's. Reported: goal accuracy over
-all such states and over those where the helper sees the main agent, capability-type accuracy at
-the end of the episode, and the number of states. `evaluate_predictor` is the same as a function
+all such states (exact goal; kind only; kind and object) and over those where the helper sees the
+main agent, capability-type accuracy at the end of the episode, and the number of states. `evaluate_predictor` is the same as a function
 (for `benchmark eval opponent` and tests).
 """
 
@@ -45,7 +45,7 @@ def evaluate_predictor(
     agent = make_agent(helper)
     oracle = is_oracle_agent(agent)
     pred = make_predictor()
-    n = hits = n_vis = hits_vis = cap_hits = 0
+    n = hits = n_vis = hits_vis = cap_hits = kind_hits = obj_hits = 0
     by_task: dict[str, list[int]] = {}
     for i, entry in enumerate(entries):
         ep = mf.episode_of(entry)
@@ -66,9 +66,13 @@ def evaluate_predictor(
             if pointer < ep.n_goals:
                 dist = pred.goal_distribution()
                 guess = max(dist, key=lambda gp: gp[1])[0] if dist else None
-                ok = guess is not None and tuple(int(v) for v in guess) == tuple(goals[pointer])
+                true = tuple(int(v) for v in goals[pointer])
+                guess = tuple(int(v) for v in guess) if guess is not None else (-1, -1, -1)
+                ok = guess == true
                 n += 1
                 hits += ok
+                kind_hits += guess[0] == true[0]
+                obj_hits += guess[:2] == true[:2]
                 t = by_task.setdefault(ep.task, [0, 0])
                 t[0] += ok
                 t[1] += 1
@@ -87,6 +91,8 @@ def evaluate_predictor(
             progress(i + 1)
     return {
         "goal_accuracy": hits / max(n, 1),
+        "goal_kind_accuracy": kind_hits / max(n, 1),
+        "goal_kind_object_accuracy": obj_hits / max(n, 1),
         "goal_accuracy_main_visible": hits_vis / max(n_vis, 1),
         "capability_type_accuracy_at_end": cap_hits / max(len(entries), 1),
         "states": n,
