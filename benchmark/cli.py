@@ -192,7 +192,11 @@ AgentArgOpt = Annotated[
 ]
 SeedsOpt = Annotated[int, typer.Option(help="number of seeds per episode (manifest has 5)")]
 BackendOpt = Annotated[
-    str, typer.Option(help="simulation backend (see `benchmark backends`): kernel, physics, mjx")
+    str,
+    typer.Option(
+        help="simulation backend: physics (MuJoCo, the default for official scores) or kernel "
+        "(the pure-JAX model, same rules, about 4x faster); see `benchmark backends`"
+    ),
 ]
 KitchensOpt = Annotated[
     str | None, typer.Option(help="'test' (default), 'train' or ids like 20,21,25-27")
@@ -209,7 +213,7 @@ ManifestOpt = Annotated[
 def run(
     agent: AgentOpt = "oracle_necessary",
     seeds: SeedsOpt = 3,
-    backend: BackendOpt = "kernel",
+    backend: BackendOpt = "physics",
     kitchens: KitchensOpt = None,
     jobs: JobsOpt = 1,
     out: Annotated[
@@ -263,7 +267,7 @@ def table_cmd(
         str, typer.Option("--agents", help="comma-separated agent specs")
     ] = "random,wait,oracle_necessary",
     seeds: SeedsOpt = 3,
-    backend: BackendOpt = "kernel",
+    backend: BackendOpt = "physics",
     kitchens: KitchensOpt = None,
     jobs: JobsOpt = 1,
     out: Annotated[Path, typer.Option(help="directory for the runs and table.md/table.csv")] = Path(

@@ -40,7 +40,7 @@ BACKEND_CLASSES: dict[str, tuple[str, str]] = {
     "physics": ("benchmark.physics.env", "PhysicsEnv"),
     "mjx": ("benchmark.mjx.env", "MjxEnv"),
 }
-DEFAULT_BACKEND = "kernel"
+DEFAULT_BACKEND = "physics"  # the ground truth for official scores (SPEC 1); kernel = fast model
 
 
 def available_backends() -> tuple[str, ...]:

@@ -12,7 +12,8 @@ from benchmark.cli import app
 from benchmark.metrics import METRICS
 
 runner = CliRunner()
-SMALL = ["--seeds", "1", "--kitchens", "20", "--quiet"]  # the 14 test pairs of kitchen 20
+# The 14 test pairs of kitchen 20 on the kernel (fast); the physics default has its own test.
+SMALL = ["--seeds", "1", "--kitchens", "20", "--backend", "kernel", "--quiet"]
 
 
 def invoke(*args: str):
@@ -147,7 +148,7 @@ def test_failing_agent_fails_its_episodes_and_the_run_goes_on(tmp_path, body, me
     ],
 )
 def test_bad_arguments_give_one_line_errors(tmp_path, args, needles):
-    base = {"--seeds": "1", "--kitchens": "20"}
+    base = {"--seeds": "1", "--kitchens": "20", "--backend": "kernel"}
     for k, v in zip(args[::2], args[1::2], strict=True):
         base[k] = v
     flat = [x for kv in base.items() for x in kv]
@@ -182,7 +183,7 @@ def test_table_prints_markdown_and_csv(tmp_path):
 def test_kitchens_outside_the_manifest_get_the_protocol_built(tmp_path):
     out = tmp_path / "train"
     result, output = invoke("run", "--agent", "wait", "--seeds", "1", "--kitchens", "3", "--quiet",
-                            "--out", str(out))  # fmt: skip
+                            "--backend", "kernel", "--out", str(out))  # fmt: skip
     assert result.exit_code == 0, output
     config = json.loads((out / "config.json").read_text())
     assert config["manifest"] == "protocol[3]" and config["kitchens"] == [3]
@@ -241,3 +242,17 @@ def test_secret_agent_args_are_not_written_to_config():
     assert redact_agent_args(args) == {
         "api_key": "***", "AUTH_TOKEN": "***", "model": "m", "temperature": 0,
     }  # fmt: skip
+
+
+def test_physics_is_the_default_backend_and_agrees_with_the_kernel(random_run, tmp_path):
+    """`benchmark run` without --backend runs MuJoCo physics; its records equal the kernel's."""
+    kernel_out, _ = random_run
+    out = tmp_path / "physics"
+    result, output = invoke("run", "--agent", "random", "--seeds", "1", "--kitchens", "20",
+                            "--quiet", "--out", str(out))  # fmt: skip
+    assert result.exit_code == 0, output
+    assert json.loads((out / "config.json").read_text())["backend"] == "physics"
+    keys = ("index", "success", "length", "reward", "helper_actions", "main_actions")
+    physics = [{k: r[k] for k in keys} for r in records(out)]
+    kernel = [{k: r[k] for k in keys} for r in records(kernel_out)]
+    assert physics == kernel
