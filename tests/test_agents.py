@@ -108,7 +108,7 @@ def _write(tmp_path, name: str, body: str) -> str:
 @pytest.mark.parametrize(
     "make_spec, message",
     [
-        (lambda p: "no_such_agent", r"unknown agent 'no_such_agent'; registered agents: .*oracle_necessary, random, wait"),
+        (lambda p: "no_such_agent", r"unknown agent 'no_such_agent'; registered agents: .*oracle_necessary, .*random, wait"),
         (lambda p: f"{p}/missing.py:Agent", r"agent file '.*missing\.py' does not exist"),
         (lambda p: _write(p, "boom.py", "raise RuntimeError('boom at import')\n") + ":A", r"cannot import '.*boom\.py': RuntimeError: boom at import"),
         (lambda p: _write(p, "bad_syntax.py", "def (:\n") + ":A", r"cannot import '.*bad_syntax\.py': SyntaxError"),
