@@ -223,8 +223,9 @@ def test_recording_has_the_entities_and_one_row_per_step(scripted):
     assert len(actions) == 2 * record["length"]
     # The static kitchen: one box per MJCF box geom, labelled by owner.
     world = rows["/world"][0]
-    assert "Fridge_0" in world["Boxes3D:labels"] and "walls" in world["Boxes3D:labels"]
+    assert {"Fridge_0", "floor", "structure"} <= set(world["Boxes3D:labels"])
     assert len(world["Boxes3D:centers"]) > 50
+    assert len(rows["/world/walls"][0]["Boxes3D:centers"]) == 4
     # Properties: the recording's name, the episode's identity and (at the end) its result.
     assert "kitchen 20" in rows["/__properties"][0]["RecordingInfo:name"][0]
     episode = rows["/__properties/episode"][-1]
