@@ -119,7 +119,12 @@ def _run_one(
     from benchmark.runner import RecordOptions, evaluate
 
     agent_kwargs = parse_agent_args(agent_args)
-    record_opts = RecordOptions(str(record), record_episodes) if record is not None else None
+    record_opts = None
+    if record is not None:
+        from benchmark.replay import parse_selection
+
+        parse_selection(record_episodes)  # a bad selection fails before any kitchen is built
+        record_opts = RecordOptions(str(record), record_episodes)
 
     man = mf.load_manifest(manifest)
     ids = parse_kitchens(kitchens)

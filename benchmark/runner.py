@@ -353,6 +353,12 @@ def evaluate(
             on_build(wanted)
         man = mf.protocol_manifest(wanted, seeds, progress=build_progress)
     entries = mf.select(man, seeds, wanted)
+    if record is not None:
+        # Bind position-dependent terms (first:N) to this run's episodes once, here, so worker
+        # processes and resumed runs record the same episodes as one uninterrupted run.
+        from benchmark.replay import resolve_selection
+
+        record = RecordOptions(record.out_dir, resolve_selection(record.select, entries))
     run_config = {
         "agent": agent,
         "agent_args": redact_agent_args(agent_kwargs),

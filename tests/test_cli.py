@@ -256,3 +256,17 @@ def test_physics_is_the_default_backend_and_agrees_with_the_kernel(random_run, t
     physics = [{k: r[k] for k in keys} for r in records(out)]
     kernel = [{k: r[k] for k in keys} for r in records(kernel_out)]
     assert physics == kernel
+
+
+def test_record_first_n_with_jobs_records_n_episodes(tmp_path):
+    """`first:N` is bound to the run's episodes before they are split over worker processes."""
+    out, rrd = tmp_path / "run", tmp_path / "rrd"
+    result, output = invoke("run", "--agent", "wait", *SMALL, "--jobs", "2", "--out", str(out),
+                            "--record", str(rrd), "--record-episodes", "first:2")  # fmt: skip
+    assert result.exit_code == 0, output
+    first_two = sorted(r["index"] for r in records(out))[:2]
+    names = sorted(p.name for p in rrd.glob("*.rrd"))
+    assert len(names) == 2 and all(any(n.endswith(f"_i{i}.rrd") for n in names) for i in first_two)
+    result, _ = invoke("run", "--agent", "wait", *SMALL, "--out", str(tmp_path / "x"),
+                       "--record", str(rrd), "--record-episodes", "frist:2")  # fmt: skip
+    assert result.exit_code == 2 and "Traceback" not in result.output
