@@ -471,3 +471,12 @@ def test_replay_web_serves_the_viewer(scripted):
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
+    # Stopping `benchmark replay --web` stops the viewer it started (nothing left serving).
+    deadline = time.time() + 15
+    while True:
+        try:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=1).close()
+        except OSError:
+            break
+        assert time.time() < deadline, "the rerun web viewer outlived `benchmark replay --web`"
+        time.sleep(0.5)

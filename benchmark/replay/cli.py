@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -46,6 +47,20 @@ def rerun_command() -> list[str]:
     """The rerun viewer executable shipped with rerun-sdk."""
     exe = shutil.which("rerun")
     return [exe] if exe else [sys.executable, "-m", "rerun"]
+
+
+def _stop_group(proc: subprocess.Popen) -> None:
+    """Terminate a child started with start_new_session=True and everything it started."""
+    import contextlib
+
+    for sig, wait in ((signal.SIGTERM, 10), (signal.SIGKILL, 5)):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, sig)
+        try:
+            proc.wait(timeout=wait)
+            return
+        except subprocess.TimeoutExpired:
+            continue
 
 
 def has_display() -> bool:
@@ -97,10 +112,19 @@ def replay(
             f"machine: ssh -L {port}:localhost:{port} -L {grpc_port}:localhost:{grpc_port} <this host>",
             highlight=False,
         )
+        # The viewer is our child: stop it with us (Ctrl-C, or SIGTERM from a supervisor), never
+        # leave it serving (and spinning) after `benchmark replay` has gone.
+        previous = signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+        # `rerun` is a Python wrapper that starts the viewer binary: give it its own process group
+        # and stop the whole group.
+        proc = subprocess.Popen(cmd, start_new_session=True)
         try:
-            code = subprocess.call(cmd)
+            code = proc.wait()
         except KeyboardInterrupt:
             return
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            _stop_group(proc)
         if code not in (0, 130, -2):
             fail(f"the rerun web viewer exited with status {code}")
         return
