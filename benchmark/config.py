@@ -69,3 +69,8 @@ class EnvConfig:
     # Restart an episode inside `step` when it ends (training loops): the returned state carries
     # that step's reward/terminated/truncated/info and the restarted episode's world/observation.
     auto_reset: bool = False
+
+
+def env_config(base: EnvConfig | None = None, **overrides) -> EnvConfig:
+    """`base` (default EnvConfig()) with `overrides` applied; shared by every backend's env."""
+    return dataclasses.replace(base or EnvConfig(), **overrides)

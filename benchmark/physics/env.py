@@ -103,9 +103,7 @@ class PhysicsEnv:
         env_config: config.EnvConfig | None = None,
         **config_overrides,
     ):
-        self.config = env_config or config.EnvConfig()
-        if config_overrides:
-            self.config = config.EnvConfig(**{**self.config.__dict__, **config_overrides})
+        self.config = config.env_config(env_config, **config_overrides)
         if self.config.auto_reset:
             raise ValueError("the physics backend does not auto-reset; call reset() per episode")
 

@@ -210,9 +210,7 @@ class SmartHelpEnv:
         env_config: config.EnvConfig | None = None,
         **config_overrides,
     ):
-        self.config = env_config or config.EnvConfig()
-        if config_overrides:
-            self.config = config.EnvConfig(**{**self.config.__dict__, **config_overrides})
+        self.config = config.env_config(env_config, **config_overrides)
 
         def load(k):
             from benchmark.kitchens import load_kitchen
