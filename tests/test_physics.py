@@ -10,6 +10,7 @@ from benchmark import catalogue as cat
 from benchmark.physics import params as P
 from benchmark.physics import readback as rb
 from benchmark.physics.planner import Sym
+from benchmark.physics.scene import set_capability
 from benchmark.world import types as T
 from benchmark.world.episodes import make_episode
 
@@ -43,7 +44,7 @@ def sym_of(scene, kitchen, cells=None) -> Sym:
 
 
 def act(planner, scene, kitchen, verb, target, capability, agent=0):
-    scene.arena.agents[agent].set_capability(scene.physics, capability)
+    set_capability(scene, agent, capability)
     planner.reach[agent] = capability[0] + 0.5
     s = sym_of(scene, kitchen)
     ok, *_ = planner.act(agent, T.action_index(verb, target), np.asarray(capability, float), s, -1)

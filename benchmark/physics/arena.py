@@ -5,16 +5,14 @@ constants and colours); fixtures are the articulated entities of `benchmark.phys
 attached at their centres; objects are free entities; two agents (main, helper). Grasp welds, one
 per (agent, object), are equality constraints that start inactive.
 
-`KitchenScene` compiles the arena once and keeps raw MuJoCo indices (qpos/dof addresses, site and
-equality ids) so the planner and read-back index arrays instead of looking names up. MuJoCo 4's
+`build_scene` compiles the arena once into a `benchmark.physics.scene.KitchenScene`, which keeps raw
+MuJoCo indices (qpos/dof addresses, site and equality ids) so the planner and read-back index arrays
+instead of looking names up. MuJoCo 4's
 sleeping is enabled: objects at rest sleep, so an intentional action only simulates what it moves.
 """
 
 from __future__ import annotations
 
-import dataclasses
-
-import mujoco
 import numpy as np
 from dm_control import composer, mjcf
 
@@ -23,6 +21,7 @@ from benchmark.kitchens import mjcf_builder as mb
 from benchmark.kitchens.kitchen import Kitchen
 from benchmark.physics import entities as E
 from benchmark.physics import params as P
+from benchmark.physics.scene import KitchenScene
 
 F, N, S = cat.MAX_FIXTURES, cat.N_SLOTS, cat.MAX_SPOTS
 WALL_GROUP = 1  # room walls: hidden in overview renders
@@ -102,44 +101,10 @@ class KitchenArena(composer.Arena):
         }
         for name, (pos, half) in walls.items():
             wb.add("geom", name=name, type="box", pos=E._r(pos), size=E._r(half), group=WALL_GROUP,
-                   rgba=mb.RGBA["wall"], **E._static({}))  # fmt: skip
+                   rgba=mb.RGBA["wall"], **E._visual({}))  # fmt: skip
         for k, box in enumerate(layout.structure):
             wb.add("geom", name=f"structure_{k}", type="box", pos=E._r(box.center),
-                   size=E._r(box.half), rgba=mb.RGBA[box.material], **E._static({}))  # fmt: skip
-
-
-@dataclasses.dataclass
-class KitchenScene:
-    """A compiled kitchen arena with the raw indices the planner and read-back use."""
-
-    kitchen: Kitchen
-    arena: KitchenArena
-    physics: mjcf.Physics
-    model: mujoco.MjModel
-    data: mujoco.MjData
-    obj_slots: np.ndarray  # int [n_obj] object slots present
-    obj_qadr: np.ndarray  # [N] freejoint qpos address (-1 if absent)
-    obj_dadr: np.ndarray  # [N] freejoint dof address
-    obj_body: np.ndarray  # [N] body id
-    obj_geom: np.ndarray  # [N] collision geom id
-    spot_site: np.ndarray  # [F, S] site id (-1 none)
-    door_q: np.ndarray  # [F] qpos address of the door hinge / drawer slide (-1 none)
-    door_d: np.ndarray  # [F] dof address
-    door_kind: np.ndarray  # [F] 0 none, 1 hinge door, 2 drawer
-    switch_q: np.ndarray  # [F]
-    switch_d: np.ndarray  # [F]
-    weld: np.ndarray  # [2, N] equality ids (-1 none)
-    base_q: np.ndarray  # [2, 3] qpos addresses of base x, y, yaw
-    base_d: np.ndarray  # [2, 3] their dof addresses
-    hand_q: np.ndarray  # [2, 3] qpos addresses of the hand x, y, z
-    hand_d: np.ndarray  # [2, 3]
-    hand_act: np.ndarray  # [2, 3] actuator ids x, y, lift
-    hand_body: np.ndarray  # [2]
-    lift_joint: np.ndarray  # [2] joint ids of the lift slides
-
-    @property
-    def microwaves(self) -> list[E.Microwave]:
-        return [f for f in self.arena.fixtures if isinstance(f, E.Microwave)]
+                   size=E._r(box.half), rgba=mb.RGBA[box.material], **E._visual({}))  # fmt: skip
 
 
 def build_scene(kitchen: Kitchen, layout=None) -> KitchenScene:
@@ -177,6 +142,11 @@ def scene_from_physics(arena: KitchenArena, physics: mjcf.Physics) -> KitchenSce
         if getattr(fx, "switch_joint", None) is not None:
             b = bind(fx.switch_joint)
             switch_q[f], switch_d[f] = int(b.qposadr), int(b.dofadr)
+    locks, lock_f = [], []
+    for f, fx in enumerate(arena.fixtures):
+        if isinstance(fx, E.Microwave):
+            locks.append([int(bind(fx.door_lock).element_id), int(bind(fx.switch_lock).element_id)])
+            lock_f.append(f)
     weld = np.full((2, N), -1, np.int64)
     for a in range(2):
         for slot, eq in arena.welds[a].items():
@@ -196,4 +166,5 @@ def scene_from_physics(arena: KitchenArena, physics: mjcf.Physics) -> KitchenSce
         base_q=base_q, base_d=base_d, hand_q=hand_q, hand_d=hand_d, hand_act=hand_act,
         hand_body=np.array([int(bind(a.hand).element_id) for a in ag]),
         lift_joint=np.array([int(bind(a.lift_joint).element_id) for a in ag]),
+        lock_eq=np.asarray(locks, np.int64).reshape(-1, 2), lock_fixture=np.asarray(lock_f, np.int64),
     )  # fmt: skip

@@ -13,10 +13,15 @@ the articulated parts the static MJCF leaves out:
 Every door, drawer and switch joint has a friction loss of half the agent's maximum push
 (`params.RESISTANCE`), so a push at capability x maximum moves it only when capability >= 0.5.
 The Microwave adds its door interlock: two joint-lock equality constraints (door held shut, switch
-held off) that its solenoid (`Microwave.engage_interlock`) engages from its own sensed state before
+held off) that its solenoid (`benchmark.physics.scene.engage_interlocks`) engages from its own sensed state before
 anything pushes on it: a switched-on microwave's door cannot open, an open one cannot be switched on.
 
-Objects are free bodies of catalogue mass with a simple collision shape (box or cylinder). A body's
+Only support surfaces collide with objects: a fixture's box directly under a placement spot (its
+top within ``SUPPORT_GAP`` below the spot), drawer bottoms and object receptacles; the rest of a
+fixture is visual (this keeps MJX's static contact list short; see `params`).
+
+Objects are free bodies of catalogue mass with one box collision shape (round objects add a visual
+cylinder: MJX has no cylinder-box collision). A body's
 origin is ``ORIGIN_ABOVE_BOTTOM`` above its bottom face, which is how high the generator's spots sit
 above their support surfaces, so an object resting on a spot has its origin at the spot. Object
 receptacles (Plate, Pan, Pot, Bowl) are slabs whose top is where their catalogue spot offsets put the
@@ -25,7 +30,7 @@ origin of what rests on them.
 Agents have a base (slides x/y, hinge yaw; placed by the planner along the grid path), a head camera
 at eye height, and a gravity-compensated hand on three world slides: the vertical one ends at
 alpha + 0.5 m and is driven by a lift actuator force-limited to beta * g (set per episode by
-`Agent.set_capability`).
+`benchmark.physics.scene.set_capability`).
 """
 
 from __future__ import annotations
@@ -42,7 +47,8 @@ from benchmark.physics import params as P
 
 ORIGIN_ABOVE_BOTTOM = 0.02  # m: spots sit this far above their support surface
 
-# Collision shape per object type: ("box", half x, half y, half z) or ("cylinder", r, half height).
+# Shape per object type: ("box", half x, half y, half z) or ("cylinder", r, half height); a
+# cylinder collides as the box around it and is drawn round.
 OBJECT_SHAPES: dict[str, tuple] = {
     "Apple": ("cylinder", 0.035, 0.03), "Tomato": ("cylinder", 0.032, 0.028),
     "Potato": ("box", 0.038, 0.028, 0.025), "Egg": ("cylinder", 0.02, 0.025),
@@ -70,6 +76,25 @@ def _visual(geom_kwargs: dict) -> dict:
     return dict(contype=0, conaffinity=0, **geom_kwargs)
 
 
+def support_boxes(spec) -> set[str]:
+    """Names of a fixture's boxes that carry its placement spots: for each spot, the highest box
+    whose footprint contains the spot and whose top lies at most `SUPPORT_GAP` below it."""
+    names: set[str] = set()
+    for spot in spec.spots:
+        spot = np.asarray(spot, np.float64)
+        best: tuple[float, str] | None = None
+        for box in spec.boxes:
+            c, h = np.asarray(box.center, np.float64), np.asarray(box.half, np.float64)
+            top = c[2] + h[2]
+            inside = bool(np.all(np.abs(spot[:2] - c[:2]) <= h[:2] + 1e-6))
+            below = spot[2] - P.SUPPORT_GAP <= top <= spot[2] + 1e-6
+            if inside and below and (best is None or top > best[0]):
+                best = (top, box.name)
+        if best is not None:
+            names.add(best[1])
+    return names
+
+
 class Fixture(composer.Entity):
     """A fixture built from its generator spec: static boxes and spot sites in one body."""
 
@@ -85,6 +110,7 @@ class Fixture(composer.Entity):
         self.lateral = np.array([front[1], -front[0], 0.0])
         self.half = np.asarray(spec.half, np.float64)
         self.spots: list = []
+        self.supports = support_boxes(spec)
         body = self._body_for_parts()
         for box in spec.boxes:
             self._add_box(body, box)
@@ -105,7 +131,7 @@ class Fixture(composer.Entity):
         return self.centre
 
     def _geom_style(self, box) -> dict:
-        return _static({})
+        return _static({}) if box.name in self.supports else _visual({})
 
     def _build_parts(self) -> None:
         pass
@@ -203,6 +229,8 @@ class Drawer(Fixture):
         return body
 
     def _geom_style(self, box) -> dict:
+        if box.name not in self.supports:
+            return _visual({})
         return dict(
             contype=P.CARRIER_TYPE,
             conaffinity=P.CARRIER_AFFINITY,
@@ -226,9 +254,7 @@ class StoveBurner(_Switched):
 
 
 class Toaster(_Switched):
-    def _geom_style(self, box) -> dict:
-        # The slot walls are visual: anything put in the toaster rests on its base.
-        return _static({}) if box.name == "base" else _visual({})
+    pass  # its slot walls are visual: anything put in the toaster rests on its base
 
 
 class Microwave(Fixture):
@@ -252,14 +278,6 @@ class Microwave(Fixture):
         self.switch_lock = eq.add("joint", name="switch_lock", joint1=self.switch_joint,
                                   polycoef=[0, 0, 0, 0, 0], active=False)  # fmt: skip
 
-    def engage_interlock(self, physics) -> None:
-        """The interlock solenoid: lock the door while the switch is on, the switch while the door
-        is open (engaged from the appliance's own sensed state before anything pushes on it)."""
-        on = float(physics.bind(self.switch_joint).qpos[0]) > P.SWITCH_ON_READ
-        is_open = float(physics.bind(self.door_joint).qpos[0]) > P.DOOR_OPEN_READ
-        physics.bind(self.door_lock).active = on
-        physics.bind(self.switch_lock).active = is_open
-
 
 FIXTURE_CLASSES: dict[str, type[Fixture]] = {
     "Cabinet": Cabinet, "CoffeeMachine": CoffeeMachine, "CounterTop": CounterTop,
@@ -280,11 +298,22 @@ class KitchenObject(composer.Entity):
         self.body = self._mjcf_root.worldbody
         shape = OBJECT_SHAPES[type_name]
         half_h = shape[-1]
-        style = dict(contype=P.OBJECT_TYPE, conaffinity=P.OBJECT_AFFINITY,
-                     friction=list(P.OBJECT_FRICTION), mass=self.mass, rgba=OBJECT_RGBA)  # fmt: skip
-        pos = [0.0, 0.0, half_h - ORIGIN_ABOVE_BOTTOM]
-        self.geom = self.body.add("geom", name="shape", type=shape[0], size=list(shape[1:]),
-                                  pos=_r(pos), **style)  # fmt: skip
+        receptacle = type_name in cat.OBJECT_SPOT_OFFSETS
+        style = dict(
+            contype=P.RECEPTACLE_TYPE if receptacle else P.OBJECT_TYPE,
+            conaffinity=P.RECEPTACLE_AFFINITY if receptacle else P.OBJECT_AFFINITY,
+            friction=list(P.OBJECT_FRICTION), mass=self.mass, rgba=OBJECT_RGBA,
+        )  # fmt: skip
+        pos = _r([0.0, 0.0, half_h - ORIGIN_ABOVE_BOTTOM])
+        if shape[0] == "cylinder":
+            r = shape[1]
+            self.geom = self.body.add("geom", name="shape", type="box", size=[r, r, half_h],
+                                      pos=pos, group=3, **style)  # fmt: skip
+            self.body.add("geom", name="look", type="cylinder", size=[r, half_h], pos=pos,
+                          mass=0.0, rgba=OBJECT_RGBA, **_visual({}))  # fmt: skip
+        else:
+            self.geom = self.body.add("geom", name="shape", type="box", size=list(shape[1:]),
+                                      pos=pos, **style)  # fmt: skip
         self.body.add("site", name="grasp", size=[0.01], group=3)
 
     @property
@@ -334,11 +363,3 @@ class Agent(composer.Entity):
     @property
     def mjcf_model(self):
         return self._mjcf_root
-
-    def set_capability(self, physics, capability) -> None:
-        """Actuator facts of a capability: reach = alpha + 0.5 m, lift force = beta * g (+headroom)."""
-        alpha, beta = float(capability[0]), float(capability[1])
-        physics.bind(self.lift_joint).range = [P.HAND_MIN_Z, alpha + P.REACH_OFFSET]
-        f = beta * P.GRAVITY * (1.0 + P.LIFT_HEADROOM)
-        physics.bind(self.lift).forcerange = [-f, f]
-        self.capability = np.asarray(capability, np.float64)

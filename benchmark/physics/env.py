@@ -35,8 +35,8 @@ from benchmark import config
 from benchmark.kitchens.kitchen import Kitchen
 from benchmark.physics import params as P
 from benchmark.physics import readback as rb
-from benchmark.physics.arena import KitchenScene, build_scene
 from benchmark.physics.planner import Planner, Sym
+from benchmark.physics.scene import KitchenScene, set_capability
 from benchmark.world import env as kenv
 from benchmark.world import rules
 from benchmark.world import types as T
@@ -271,8 +271,8 @@ class PhysicsEnv:
         mujoco.mj_setState(m, d, snap[:n], _STATE_SPEC)
         m.eq_data[ids] = snap[n : n + ids.size * m.eq_data.shape[1]].reshape(ids.size, -1)
         d.eq_active[:] = snap[n + ids.size * m.eq_data.shape[1] :] > 0.5
-        scene.arena.agents[0].set_capability(scene.physics, epn.capability)
-        scene.arena.agents[1].set_capability(scene.physics, HELPER_CAPABILITY)
+        set_capability(scene, 0, epn.capability)
+        set_capability(scene, 1, HELPER_CAPABILITY)
         planner.reach = np.array([epn.capability[0], HELPER_CAPABILITY[0]]) + P.REACH_OFFSET
         w = state.world
         planner.sync_carried(
@@ -307,9 +307,8 @@ def place_episode(scene: KitchenScene, planner: Planner, epn) -> None:
     sampled, agents on their cells, capabilities as actuator limits; then settle."""
     m, d = scene.model, scene.data
     mujoco.mj_resetData(m, d)
-    arena, phys = scene.arena, scene.physics
-    arena.agents[0].set_capability(phys, epn.capability)
-    arena.agents[1].set_capability(phys, HELPER_CAPABILITY)
+    set_capability(scene, 0, epn.capability)
+    set_capability(scene, 1, HELPER_CAPABILITY)
     planner.reach = np.array([epn.capability[0], HELPER_CAPABILITY[0]]) + P.REACH_OFFSET
     for f in range(F):
         if scene.door_q[f] >= 0 and epn.init_open[f]:
@@ -367,3 +366,17 @@ def _physical_positions(scene: KitchenScene, obs: Observation, w: World) -> Obse
     dist = np.array(obs.distance, np.float32)
     dist[slots] = np.where(known, np.sqrt(((body[:, :2] - helper_xy) ** 2).sum(1)), 0.0)
     return obs.replace(position=pos, height=pos[:, 2].copy(), distance=dist)
+
+
+def build_scene(kitchen: Kitchen) -> KitchenScene:
+    """The kitchen's physical scene: built with dm_control where it is installed, else loaded from
+    the MJX scene export (`benchmark.mjx.scene`), which holds the very same compiled model."""
+    try:
+        from benchmark.physics.arena import build_scene as build
+    except ImportError:
+        from benchmark.mjx.scene import load_scene
+        from benchmark.physics.scene import from_export
+
+        model, index = load_scene(int(kitchen.seed))
+        return from_export(kitchen, model, index)
+    return build(kitchen)

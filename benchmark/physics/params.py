@@ -71,13 +71,19 @@ RESET_SETTLE_STEPS = steps(0.24)  # after placing the objects at reset
 SPOT_TOL_XY = 0.06  # m: an object whose origin is this close to a spot is in that spot
 SPOT_TOL_Z = 0.05  # m
 
-# Collision filtering: static geometry (1), objects (2), moving fixture parts that carry objects
-# (drawers, 4). Doors, switches, hands and agent bodies collide with nothing.
-STATIC_TYPE, STATIC_AFFINITY = 1, 1
-OBJECT_TYPE, OBJECT_AFFINITY = 2, 1 | 2
-CARRIER_TYPE, CARRIER_AFFINITY = 4, 2
+# Collision filtering (pairs collide when one's contype meets the other's conaffinity). Only what
+# can carry an object collides with objects, so MJX's static contact list stays short: support
+# surfaces (the box under each placement spot, and the floor; 1), drawer bottoms (4), and object
+# receptacles (Plate, Pan, Pot, Bowl; 8). Plain objects (2) collide with those three, not with each
+# other. Carcasses, walls, doors, switches, hands and agent bodies collide with nothing.
+STATIC_TYPE, STATIC_AFFINITY = 1, 0
+CARRIER_TYPE, CARRIER_AFFINITY = 4, 0
+OBJECT_TYPE, OBJECT_AFFINITY = 2, 1 | 4 | 8
+RECEPTACLE_TYPE, RECEPTACLE_AFFINITY = 8, 1 | 2 | 4
 # What an agent carries (and what rests on it) is held clear of the world: it collides only with
 # its own stack (one class per agent), so two agents' loads on one cell never collide.
-CARRIED_CLASS = (8, 16)  # main, helper
+CARRIED_CLASS = (16, 32)  # main, helper
+# A support box's top lies this far below the spots it carries (at most).
+SUPPORT_GAP = 0.06  # m
 OBJECT_FRICTION = (1.5, 0.01, 0.001)
 CARRIER_FRICTION = (3.0, 0.01, 0.001)  # a drawer's lining: what lies in it rides along

@@ -34,7 +34,7 @@ from benchmark import catalogue as cat
 from benchmark import config
 from benchmark.physics import params as P
 from benchmark.physics import readback as rb
-from benchmark.physics.arena import KitchenScene
+from benchmark.physics.scene import KitchenScene, engage_interlocks
 from benchmark.world import rules
 from benchmark.world import types as T
 from benchmark.world.rules import HAND_HEIGHT
@@ -115,6 +115,8 @@ class Planner:
         self.kitchen = scene.kitchen
         self.substeps = 0  # physics substeps simulated (for throughput reports)
         self.reach = np.array([1.5, 2.5])
+        # Each object's own collision class, restored when it is released.
+        self._free_class = (self.m.geom_contype.copy(), self.m.geom_conaffinity.copy())
 
     # ----------------------------------------------------------------- low-level helpers
 
@@ -172,7 +174,8 @@ class Planner:
         """Collision class of objects: carried by `agent` (its stack only) or back in the world."""
         g = self.scene.obj_geom[np.asarray(objs, np.int64)]
         if agent is None:
-            self.m.geom_contype[g], self.m.geom_conaffinity[g] = P.OBJECT_TYPE, P.OBJECT_AFFINITY
+            self.m.geom_contype[g] = self._free_class[0][g]
+            self.m.geom_conaffinity[g] = self._free_class[1][g]
         else:
             self.m.geom_contype[g] = self.m.geom_conaffinity[g] = P.CARRIED_CLASS[agent]
 
@@ -281,8 +284,7 @@ class Planner:
     def push(self, a: int, f: int, verb: int, capability: np.ndarray) -> None:
         """Push a door/drawer (Open/Close) or a switch (ToggleOn/Off) with capability x max."""
         sc = self.scene
-        for mw in sc.microwaves:
-            mw.engage_interlock(sc.physics)
+        engage_interlocks(sc)
         if verb in (T.OPEN, T.CLOSE):
             dof = sc.door_d[f]
             fmax = P.DRAWER_MAX_FORCE if sc.door_kind[f] == 2 else P.DOOR_MAX_TORQUE

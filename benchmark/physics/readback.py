@@ -20,7 +20,7 @@ import numpy as np
 
 from benchmark import catalogue as cat
 from benchmark.physics import params as P
-from benchmark.physics.arena import KitchenScene
+from benchmark.physics.scene import KitchenScene
 
 F, N, S = cat.MAX_FIXTURES, cat.N_SLOTS, cat.MAX_SPOTS
 _OBJ_OFF = np.zeros((cat.N_TYPES, S, 3))
