@@ -480,3 +480,82 @@ def test_replay_web_serves_the_viewer(scripted):
             break
         assert time.time() < deadline, "the rerun web viewer outlived `benchmark replay --web`"
         time.sleep(0.5)
+
+
+# ----------------------------------------------------------------------------- columns and chunks
+
+
+def _buffered_rows():
+    """One buffer per archetype and field the recorder sends, with values like the recorder's
+    (several rows each; batched rows of varying length)."""
+    import rerun as rr
+
+    from benchmark.replay.recorder import Rows
+
+    rng = np.random.default_rng(0)
+    f32 = lambda *shape: rng.random(shape).astype(np.float32)  # noqa: E731
+    out = []
+    r = Rows(rr.TextLog, batched=False)
+    for i, level in enumerate(["INFO", "WARN", "ERROR"]):
+        r.add(i, text=f"line {i} · ünïcode", level=level, color=(10 * i, 200, 30, 255))
+    out.append(r)
+    r = Rows(rr.StateChange, batched=False)
+    for i, v in enumerate(["open", "closed", "open"]):
+        r.add(2 * i, state=v)
+    out.append(r)
+    r = Rows(rr.TextDocument, batched=False)
+    r.add(0, text="# a\n| x |", media_type="text/markdown")
+    r.add(4, text="b", media_type="text/markdown")
+    out.append(r)
+    r = Rows(rr.Points3D, batched=True)
+    for i, n in enumerate([5, 0, 3]):
+        r.add(i, positions=f32(n, 3))
+    out.append(r)
+    r = Rows(rr.Points3D, batched=True)
+    for i, n in enumerate([2, 2]):
+        r.add(i, colors=rng.integers(0, 255, (n, 4)).astype(np.uint8))
+    out.append(r)
+    r = Rows(rr.Capsules3D, batched=True)
+    r.add(0, translations=f32(2, 3))
+    r.add(1, translations=f32(2, 3))
+    out.append(r)
+    r = Rows(rr.Arrows3D, batched=True)
+    r.add(0, origins=f32(2, 3), vectors=f32(2, 3))
+    out.append(r)
+    r = Rows(rr.LineStrips3D, batched=True)
+    r.add(
+        0, strips=[f32(18, 3), f32(4, 3)], colors=[(1, 2, 3, 4), (5, 6, 7, 8)], radii=[0.01, 0.02]
+    )
+    r.add(1, strips=[f32(18, 3)], colors=[(1, 2, 3, 4)], radii=[0.01])
+    out.append(r)
+    r = Rows(rr.LineStrips3D, batched=True)
+    r.add(0, strips=list(f32(3, 2, 3)))
+    r.add(1, strips=[])
+    out.append(r)
+    r = Rows(rr.Boxes3D, batched=True)
+    r.add(0, centers=f32(3, 3), quaternions=f32(3, 4))
+    out.append(r)
+    r = Rows(rr.Scalars, batched=True)
+    r.add(0, scalars=np.arange(7, dtype=np.float64))
+    r.add(1, scalars=np.arange(7, dtype=np.float64) + 0.5)
+    out.append(r)
+    return out
+
+
+def test_direct_arrow_columns_equal_reruns_own_conversion():
+    """The recorder builds Arrow columns itself (ArrowSpec) after learning each component's type
+    from rerun once: the arrays and descriptors must be exactly those rerun builds."""
+    import copy
+
+    from benchmark.replay import recorder as rec
+
+    for rows in _buffered_rows():
+        twin = copy.deepcopy(rows)
+        slow = rows.columns(fast=False)  # rerun's conversion (learns the Arrow specs)
+        fast = twin.columns(fast=True)
+        names = [str(c.component_descriptor()) for c in slow]
+        assert names == [str(c.component_descriptor()) for c in fast], names
+        for a, b in zip(slow, fast, strict=True):
+            assert isinstance(b, rec.ArrowColumn), (rows.archetype.__name__, names)
+            x, y = a.as_arrow_array(), b.as_arrow_array()
+            assert x.type == y.type and x.equals(y), (rows.archetype.__name__, names, x, y)

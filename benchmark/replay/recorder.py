@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 
 from benchmark import catalogue as cat
 from benchmark import config
@@ -129,7 +130,7 @@ def entity_part(name: str) -> str:
 
 
 class Snapshot:
-    """The numpy view of a kernel `State` that the recorder needs (one device transfer)."""
+    """The numpy view of a kernel `State` that the recorder needs."""
 
     __slots__ = (
         "parent", "spot", "holder", "is_open", "is_on", "is_cooked", "agent_cell", "held",
@@ -137,31 +138,28 @@ class Snapshot:
         "visible", "main_action", "main_success", "helper_success", "terminated", "truncated",
         "agent_yaw", "reward",
     )  # fmt: skip
-    _INT_FIELDS = (
-        ("parent", N), ("spot", N), ("holder", N), ("is_open", N), ("is_on", N),
-        ("is_cooked", N), ("agent_cell", 2), ("held", 2), ("last_action", 2),
-        ("last_success", 2), ("last_path", 2), ("pointer", 0), ("credit", G), ("paid", G),
-        ("step", 0), ("done", 0), ("visible", N), ("main_action", 0), ("main_success", 0),
-        ("helper_success", 0), ("terminated", 0), ("truncated", 0),
-    )  # fmt: skip
-    _BOOL = {"is_open", "is_on", "is_cooked", "last_success", "paid", "done", "visible",
-             "main_success", "helper_success", "terminated", "truncated"}  # fmt: skip
+    _WORLD_ARRAYS = ("parent", "spot", "holder", "is_open", "is_on", "is_cooked", "agent_cell",
+                     "held", "last_action", "last_success", "last_path", "credit", "paid")  # fmt: skip
 
     @classmethod
     def of(cls, state: Any) -> Snapshot:
+        """Each field copied to numpy on its own: the arrays are ready (the runner has read the
+        step's result), so this is a few microseconds a field, with no jitted call to dispatch
+        and wait for (which costs far more on a loaded machine)."""
         try:
-            ints, floats = (np.asarray(x) for x in _packer()(_pack_input(state)))
-        except Exception:  # a backend whose state does not fit the packer: field by field
+            w, info = state.world, state.info
+            s = cls.__new__(cls)
+            for name in cls._WORLD_ARRAYS:
+                setattr(s, name, np.asarray(getattr(w, name)))
+            s.pointer, s.step, s.done = int(w.pointer), int(w.step), bool(w.done)
+            s.visible = np.asarray(state.obs.visible, bool)
+            s.main_action, s.main_success = int(info["main_action"]), bool(info["main_success"])
+            s.helper_success = bool(info["helper_success"])
+            s.terminated, s.truncated = bool(state.terminated), bool(state.truncated)
+            s.agent_yaw = np.asarray(w.agent_yaw, np.float32)
+            s.reward = float(state.reward)
+        except Exception:  # another backend's state: through its pytree
             return cls._slow(state)
-        s = cls.__new__(cls)
-        i = 0
-        for name, n in cls._INT_FIELDS:
-            v = ints[i : i + max(n, 1)]
-            i += max(n, 1)
-            if name in cls._BOOL:
-                v = v.astype(bool)
-            setattr(s, name, v if n else v[0])
-        s.agent_yaw, s.reward = floats[:2], float(floats[2])
         return s
 
     @classmethod
@@ -170,8 +168,7 @@ class Snapshot:
 
         w, info = to_numpy(state.world), to_numpy(state.info)
         s = cls.__new__(cls)
-        for name in ("parent", "spot", "holder", "is_open", "is_on", "is_cooked", "agent_cell",
-                     "held", "last_action", "last_success", "last_path", "credit", "paid"):  # fmt: skip
+        for name in cls._WORLD_ARRAYS:
             setattr(s, name, np.asarray(getattr(w, name)))
         s.pointer, s.step, s.done = int(w.pointer), int(w.step), bool(w.done)
         s.visible = np.asarray(to_numpy(state.obs.visible), bool)
@@ -180,31 +177,6 @@ class Snapshot:
         s.terminated, s.truncated = bool(state.terminated), bool(state.truncated)
         s.agent_yaw, s.reward = np.asarray(w.agent_yaw, np.float32), float(state.reward)
         return s
-
-
-def _pack_input(state: Any) -> tuple:
-    info = state.info
-    return (
-        state.world, state.obs.visible, info["main_action"], info["main_success"],
-        info["helper_success"], state.terminated, state.truncated, state.reward,
-    )  # fmt: skip
-
-
-@functools.cache
-def _packer():
-    import jax
-    import jax.numpy as jnp
-
-    def pack(args):
-        w, visible, main_action, main_ok, helper_ok, term, trunc, reward = args
-        parts = [w.parent, w.spot, w.holder, w.is_open, w.is_on, w.is_cooked, w.agent_cell,
-                 w.held, w.last_action, w.last_success, w.last_path, w.pointer, w.credit, w.paid,
-                 w.step, w.done, visible, main_action, main_ok, helper_ok, term, trunc]  # fmt: skip
-        ints = jnp.concatenate([jnp.ravel(p).astype(jnp.int32) for p in parts])
-        floats = jnp.concatenate([jnp.ravel(w.agent_yaw), jnp.ravel(reward)]).astype(jnp.float32)
-        return ints, floats
-
-    return jax.jit(pack)
 
 
 # ----------------------------------------------------------------------------- row buffers
@@ -233,12 +205,41 @@ class Rows:
         if self.batched:
             self.lengths.append(int(n or 0))
 
-    def columns(self) -> list:
-        """The buffered rows as component columns (and clears the buffer)."""
-        cols: dict[str, Any] = {}
+    def columns(self, fast: bool = True) -> list:
+        """The buffered rows as component columns (and clears the buffer). `fast` builds the
+        Arrow arrays directly (`ArrowColumn`) where the component's Arrow type is known from an
+        earlier conversion by rerun; the rest (and `fast=False`) go through
+        `Archetype.columns(...).partition(...)`, the `rr.send_columns` API."""
+        out: list = []
+        slow: dict[str, Any] = {}
+        n_rows = len(self.times)
+        offsets = None
         for name, column in self.fields.items():
-            if name == "strips":
-                cols[name] = _strip_array(column)
+            spec = _ARROW_SPECS.get((self.archetype, name)) if fast else None
+            if spec is not None:
+                if offsets is None:
+                    counts = self.lengths if self.batched else np.ones(n_rows, np.int32)
+                    offsets = np.zeros(n_rows + 1, np.int32)
+                    np.cumsum(counts, out=offsets[1:])
+                try:
+                    out.append(spec.column(column, offsets))
+                    continue
+                except (TypeError, ValueError, pa.ArrowException):  # unusual values: rerun's way
+                    pass
+            slow[name] = column
+        if slow:
+            for name, col in zip(slow, self._slow_columns(slow), strict=True):
+                out.append(col)
+                if (self.archetype, name) not in _ARROW_SPECS:
+                    _ARROW_SPECS[(self.archetype, name)] = ArrowSpec.of(col)
+        self.times, self.fields, self.lengths = [], {}, []
+        return out
+
+    def _slow_columns(self, fields: dict[str, list]) -> list:
+        cols: dict[str, Any] = {}
+        for name, column in fields.items():
+            if name == "strips":  # a list of [L, 3] arrays, one per strip
+                cols[name] = column
             elif name in ("color", "colors"):
                 cols[name] = np.asarray(column, np.uint8).reshape(-1, 4)
             elif self.batched and column and isinstance(column[0], np.ndarray):
@@ -248,21 +249,95 @@ class Rows:
         columns = self.archetype.columns(**cols)
         if self.batched:
             columns = columns.partition(self.lengths)
-        self.times, self.fields, self.lengths = [], {}, []
-        return list(columns)
+        by_name = {c.component_descriptor().component.split(":")[-1]: c for c in columns}
+        return [by_name[name] for name in fields]
 
 
-def _strip_array(strips: list[np.ndarray]) -> Any:
-    """Line strips as one [n, L, 3] array (shorter strips padded with their last point, which
-    draws the same line): rerun converts that much faster than a list of arrays."""
-    if not strips:
-        return np.zeros((0, 2, 3), np.float32)
-    longest = max(len(x) for x in strips)
-    out = np.empty((len(strips), longest, 3), np.float32)
-    for i, x in enumerate(strips):
-        out[i, : len(x)] = x
-        out[i, len(x) :] = x[-1]
-    return out
+class ArrowColumn:
+    """A component column given as a ready Arrow list array (what `rr.send_columns` and
+    `Chunk.from_columns` read from a column: its descriptor and its array)."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor: Any, array: Any):
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self) -> Any:
+        return self.descriptor
+
+    def as_arrow_array(self) -> Any:
+        return self.array
+
+
+class ArrowSpec:
+    """How to build one component's Arrow column directly from buffered values: its descriptor
+    and Arrow list type, learnt from rerun's own conversion the first time (so the result is the
+    array rerun would build; tests/test_replay.py checks they are equal)."""
+
+    KINDS = ("utf8", "rgba", "number", "fixed", "strips")
+
+    def __init__(self, descriptor: Any, list_type: Any, kind: str):
+        self.descriptor, self.list_type, self.kind = descriptor, list_type, kind
+        self.value_type = list_type.value_type
+
+    @classmethod
+    def of(cls, column: Any) -> ArrowSpec | None:
+        t = column.as_arrow_array().type
+        if not pa.types.is_list(t):
+            return None
+        v = t.value_type
+        if pa.types.is_string(v):
+            kind = "utf8"
+        elif pa.types.is_uint32(v) and column.component_descriptor().component_type == _COLOR:
+            kind = "rgba"  # packed 0xRRGGBBAA
+        elif pa.types.is_floating(v):
+            kind = "number"
+        elif pa.types.is_fixed_size_list(v) and pa.types.is_floating(v.value_type):
+            kind = "fixed"
+        elif (
+            pa.types.is_list(v)
+            and pa.types.is_fixed_size_list(v.value_type)
+            and pa.types.is_float32(v.value_type.value_type)
+        ):
+            kind = "strips"
+        else:
+            return None
+        return cls(column.component_descriptor(), t, kind)
+
+    def column(self, values: list, offsets: np.ndarray) -> ArrowColumn:
+        kind, vt = self.kind, self.value_type
+        if kind == "utf8":
+            arr = pa.array(values, vt)
+        elif kind == "rgba":
+            c = np.asarray(values, np.uint8).reshape(-1, 4).astype(np.uint32)
+            arr = pa.array((c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | c[:, 3], vt)
+        elif kind == "number":
+            dtype = np.float32 if pa.types.is_float32(vt) else np.float64
+            arr = pa.array(_flat(values, dtype), vt)
+        elif kind == "fixed":
+            flat = pa.array(_flat(values, np.float32), vt.value_type)
+            arr = pa.FixedSizeListArray.from_arrays(flat, type=vt)
+        else:  # strips: a list of [L, 3] arrays
+            lengths = np.fromiter((len(x) for x in values), np.int32, len(values))
+            inner = np.zeros(len(values) + 1, np.int32)
+            np.cumsum(lengths, out=inner[1:])
+            flat = pa.array(_flat(values, np.float32), vt.value_type.value_type)
+            points = pa.FixedSizeListArray.from_arrays(flat, type=vt.value_type)
+            arr = pa.ListArray.from_arrays(pa.array(inner), points, type=vt)
+        if len(arr) != offsets[-1]:
+            raise ValueError(f"{self.descriptor}: {len(arr)} values for {offsets[-1]} instances")
+        return ArrowColumn(self.descriptor, pa.ListArray.from_arrays(offsets, arr, self.list_type))
+
+
+def _flat(values: Any, dtype: Any) -> np.ndarray:
+    """Numbers, arrays or a list of arrays as one flat array."""
+    if isinstance(values, list) and values and isinstance(values[0], np.ndarray):
+        return np.concatenate([np.ravel(v) for v in values]).astype(dtype, copy=False)
+    return np.asarray(values, dtype).ravel()
+
+
+_ARROW_SPECS: dict[tuple[Any, str], ArrowSpec | None] = {}
+_COLOR = "rerun.components.Color"
 
 
 def rows_to_chunks(rows: dict[tuple[str, Any], Rows]) -> list:
@@ -301,6 +376,45 @@ def one_row(entity: str, step: int | None, *archetypes: Any, time_s: float | Non
     if time_s is not None:
         index.append(rr.TimeColumn(bp.TIME, duration=[float(time_s)]))
     return Chunk.from_columns(entity, index, columns)
+
+
+def static_chunk(entity: str, archetype: Any, **fields: Any) -> Any:
+    """A static chunk of one row of `archetype` with one instance per field (a name, a text)."""
+    from rerun.chunk import Chunk
+
+    rows = Rows(archetype, batched=False)
+    rows.add(0, **fields)
+    return Chunk.from_columns(entity, [], rows.columns())
+
+
+def property_chunk(name: str, values: dict[str, Any]) -> Any:
+    """A recording property of plain values (`Chunk.from_property(name, rr.AnyValues(...))`,
+    with the Arrow arrays built here: AnyValues' type inference costs more than the episode)."""
+    import rerun as rr
+    from rerun.chunk import Chunk
+
+    columns = []
+    for key, value in values.items():
+        if isinstance(value, bool | np.bool_):
+            arr = pa.array([bool(value)], pa.bool_())
+        elif isinstance(value, int | np.integer):
+            arr = pa.array([int(value)], pa.int64())
+        elif isinstance(value, float | np.floating):
+            arr = pa.array([float(value)], pa.float64())
+        else:
+            arr = pa.array([str(value)], pa.string())
+        columns.append(ArrowColumn(_any_descriptor(key), arr))
+    try:
+        return Chunk.from_property(name, columns)
+    except Exception:  # a value rerun wants converted its own way
+        return Chunk.from_property(name, rr.AnyValues(**values))
+
+
+@functools.cache
+def _any_descriptor(name: str) -> Any:
+    import rerun as rr
+
+    return rr.ComponentDescriptor(name)
 
 
 # ----------------------------------------------------------------------------- the recorder
@@ -353,6 +467,7 @@ class EpisodeRecorder:
         self.total_reward = 0.0
         self.helper_failures = 0
         self._truth_logged = False
+        self._identity_written = False
         self._lanes: dict[str, str] = {}  # lane entity -> last state logged
         self._rows: dict[tuple[str, Any], Rows] = {}
         self._since_flush = 0
@@ -426,10 +541,14 @@ class EpisodeRecorder:
         """One row now (written with the next flush)."""
         self._extra.append(one_row(entity, step, *archetypes))
 
-    def _flush(self) -> None:
+    def _flush(self, final: bool = False) -> None:
         """Turn the buffers into chunks and rewrite the file with everything so far."""
         from rerun.chunk import ChunkStore
 
+        if not final and not self._identity_written:
+            # A file written before the end names its episode; `close` writes the full property.
+            self._identity_written = True
+            self._extra.append(self._property({}))
         self.chunks += rows_to_chunks(self._rows) + self._extra
         self._extra = []
         self._since_flush = 0
@@ -442,7 +561,6 @@ class EpisodeRecorder:
     # --------------------------------------------------------------- static content
 
     def _open(self) -> None:
-        from rerun.chunk import Chunk
 
         rr = self.rr
         e, ep = self.entry, self.episode
@@ -451,9 +569,7 @@ class EpisodeRecorder:
             f"· seed {e['seed']} (#{e['index']})"
         )
         self.chunks = [
-            Chunk.from_columns(
-                "/__properties", [], rr.archetypes.RecordingInfo.columns(name=[name])
-            ),
+            static_chunk("/__properties", rr.archetypes.RecordingInfo, name=name),
             *self.static.chunks,
         ]
         cap = np.asarray(ep.capability, np.float32)
@@ -472,9 +588,11 @@ class EpisodeRecorder:
                 for j, (name, nec) in enumerate(zip(self.goal_names, self.necessary, strict=True))
             ),
         ]
-        doc = rr.TextDocument("\n".join(lines), media_type="text/markdown")
-        self._log(bp.EPISODE_DOC, None, doc)
-        self._extra.append(self._property({}))
+        self._extra.append(
+            static_chunk(
+                bp.EPISODE_DOC, rr.TextDocument, text="\n".join(lines), media_type="text/markdown"
+            )
+        )
 
     # --------------------------------------------------------------- per step
 
@@ -687,15 +805,13 @@ class EpisodeRecorder:
 
     def _property(self, values: dict[str, Any], **extra: Any) -> Any:
         """The `episode` recording property: the episode's identity (and, at the end, result)."""
-        from rerun.chunk import Chunk
-
         e = self.entry
         identity = {
             "index": int(e["index"]), "kitchen": int(e["kitchen"]), "task": str(e["task"]),
             "capability_type": str(e["capability_type"]), "seed": int(e["seed"]),
             "agent": str(self.agent_spec), "n_goals": self.n_goals,
         }  # fmt: skip
-        return Chunk.from_property("episode", self.rr.AnyValues(**{**identity, **values, **extra}))
+        return property_chunk("episode", {**identity, **values, **extra})
 
     def _close(self, record: dict[str, Any] | None) -> None:
         last = int(self.prev.step) if self.prev is not None else 0
@@ -711,7 +827,9 @@ class EpisodeRecorder:
                 self._text(last, f"beliefs at the end: {record['beliefs']}", "DEBUG")
             values = {k: ("" if v is None else v) for k, v in summary.items()}
             self._extra.append(self._property(values, error=record.get("error") or ""))
-        self._flush()
+        else:
+            self._extra.append(self._property({}))
+        self._flush(final=True)
 
 
 def _is_number(x: Any) -> bool:
