@@ -39,6 +39,12 @@ BACKEND_CLASSES: dict[str, tuple[str, str]] = {
     "kernel": ("benchmark.world.env", "SmartHelpEnv"),
     "physics": ("benchmark.physics.env", "PhysicsEnv"),
     "mjx": ("benchmark.mjx.env", "MjxEnv"),
+    "mjx_warp": ("benchmark.mjx.env", "MjxWarpEnv"),
+}
+# Modules a backend needs beyond its own (it is offered only where they are installed).
+BACKEND_REQUIRES: dict[str, tuple[str, ...]] = {
+    "mjx": ("mujoco.mjx",),
+    "mjx_warp": ("mujoco.mjx", "mujoco_warp", "warp"),
 }
 DEFAULT_BACKEND = "physics"  # the ground truth for official scores (SPEC 1); kernel = fast model
 
@@ -49,7 +55,8 @@ def available_backends() -> tuple[str, ...]:
     out = []
     for name, (module, _) in BACKEND_CLASSES.items():
         try:
-            if importlib.util.find_spec(module) is not None:
+            needed = (module, *BACKEND_REQUIRES.get(name, ()))
+            if all(importlib.util.find_spec(m) is not None for m in needed):
                 out.append(name)
         except ModuleNotFoundError:
             pass

@@ -46,6 +46,8 @@ class KitchenArena(composer.Arena):
         root.option.integrator = P.INTEGRATOR
         root.option.flag.sleep = "enable"
         root.visual.headlight.ambient = [0.4, 0.4, 0.4]
+        root.custom.add("numeric", name="max_geom_pairs", data=[P.MJX_MAX_GEOM_PAIRS])
+        root.custom.add("numeric", name="max_contact_points", data=[P.MJX_MAX_CONTACT_POINTS])
         self._static(layout)
         self.fixtures: list[E.Fixture] = []
         for spec in layout.fixtures:

@@ -21,10 +21,14 @@ def parity(
         str, typer.Option(help="'test': test pairs at test levels; 'train': training episodes")
     ] = "test",
     out: Annotated[Path | None, typer.Option(help="write DIR/parity.json")] = None,
+    backends: Annotated[
+        str, typer.Option(help="the two backends compared: the helper acts on the first's view")
+    ] = "kernel,physics",
     quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
 ) -> None:
-    """Run the same episodes and helper actions on the kernel and physics backends and report
-    their agreement per observation field and per action verb."""
+    """Run the same episodes and helper actions on two backends (by default the kernel and
+    physics; `--backends physics,mjx` for MJX) and report their agreement per observation field
+    and per action verb."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
     from rich.table import Table
 
@@ -44,6 +48,11 @@ def parity(
         ids = parse_kitchens(kitchens)
     except UserError as e:
         fail(str(e))
+    from benchmark.runner import BACKENDS
+
+    pair = tuple(b.strip() for b in backends.split(","))
+    if len(pair) != 2 or pair[0] == pair[1] or any(b not in BACKENDS for b in pair):
+        fail(f"--backends {backends!r}: name two different backends of {', '.join(BACKENDS)}")
     _setup()
     from benchmark.physics.parity import DEFAULT_KITCHENS, run_parity, sample_episodes, write_report
 
@@ -52,8 +61,9 @@ def parity(
                         console=err, disable=quiet)  # fmt: skip
     with progress:
         task = progress.add_task("parity", total=len(chosen) * len(specs))
-        report = run_parity(chosen, specs, progress=lambda n: progress.advance(task, n))
-    table = Table(title=f"kernel vs physics: {report['steps']} steps, {episodes} episodes x "
+        report = run_parity(chosen, specs, progress=lambda n: progress.advance(task, n),
+                            backends=pair)  # fmt: skip
+    table = Table(title=f"{pair[0]} vs {pair[1]}: {report['steps']} steps, {episodes} episodes x "
                         f"{len(specs)} helpers")  # fmt: skip
     table.add_column("field / verb")
     table.add_column("agreement", justify="right")

@@ -83,6 +83,13 @@ RECEPTACLE_TYPE, RECEPTACLE_AFFINITY = 8, 1 | 2 | 4
 # What an agent carries (and what rests on it) is held clear of the world: it collides only with
 # its own stack (one class per agent), so two agents' loads on one cell never collide.
 CARRIED_CLASS = (16, 32)  # main, helper
+# MJX evaluates a fixed list of contact candidates every substep; these MuJoCo custom numerics
+# (ignored by the C engine) make it keep only the nearest pairs (bounding-sphere broad phase) and
+# the deepest contact points. During an action only the moving stack is in the scene (the planner
+# parks everything else, see benchmark.mjx.planner), so few pairs are near; the settle after a
+# reset has every object down at once.
+MJX_MAX_GEOM_PAIRS, MJX_MAX_CONTACT_POINTS = 64, 48
+MJX_RESET_GEOM_PAIRS, MJX_RESET_CONTACT_POINTS = 96, 128
 # A support box's top lies this far below the spots it carries (at most).
 SUPPORT_GAP = 0.06  # m
 OBJECT_FRICTION = (1.5, 0.01, 0.001)

@@ -1,7 +1,8 @@
-"""Parity between the kernel and the physics backend (SPEC 1).
+"""Parity between two backends: the kernel and the physics backend (SPEC 1), or the physics
+backend and MJX (`backends=("physics", "mjx")`).
 
 The same episodes are run on both backends in lock-step with the same helper actions (the helper
-agent acts on the kernel's observation; an oracle also gets the kernel's world). After every step
+agent acts on the first backend's observation; an oracle also gets its world). After every step
 each observation field and each action outcome is compared:
 
 * **discrete** fields (flags, type ids, slots, verbs, the action mask, the step counter) and the
@@ -149,15 +150,14 @@ def run_parity(
     episodes: Sequence[Episode],
     agents: Sequence[str] = DEFAULT_AGENTS,
     progress: Callable[[int], None] | None = None,
+    backends: tuple[str, str] = ("kernel", "physics"),
 ) -> dict:
     """Run the episodes with each helper on both backends; returns the parity report."""
     from agents import make_agent
-    from benchmark.physics.env import PhysicsEnv
-    from benchmark.runner import episode_seed
-    from benchmark.world.env import SmartHelpEnv
+    from benchmark.runner import episode_seed, make_backend_env
 
     kitchens = sorted({e.kitchen_id for e in episodes})
-    kenv, penv = SmartHelpEnv(kitchens), PhysicsEnv(kitchens)
+    kenv, penv = (make_backend_env(b, kitchens) for b in backends)
     total = Tally()
     per_agent = {}
     for spec in agents:
@@ -189,6 +189,7 @@ def run_parity(
     report = total.report()
     report.update(
         episodes=len(episodes),
+        backends=list(backends),
         agents=list(agents),
         kitchens=kitchens,
         per_agent={

@@ -1,0 +1,10 @@
+"""`mujoco.mjx`, imported without its stdout notice about a missing MuJoCo Warp (`impl="warp"`
+needs the `warp` extra; `benchmark.runner.BACKEND_REQUIRES` says so to users)."""
+
+import contextlib
+import io
+
+with contextlib.redirect_stdout(io.StringIO()):
+    from mujoco import mjx
+
+__all__ = ["mjx"]

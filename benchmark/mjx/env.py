@@ -1,0 +1,367 @@
+"""The MJX backend: `MjxEnv` for the runner, `MjxBatch` for many episodes of one kitchen at once.
+
+Both run the same pure functions of one episode (`reset_episode`, `step_episode`): the physics
+backend's episode logic (`benchmark.physics.env.PhysicsEnv`) with the JAX planner of
+`benchmark.mjx.planner` and the kernel's rules, observation and metrics, all traced into one
+program. `MjxBatch` is `jit(vmap(...))` of them over a batch of episodes of **one kitchen** (each
+kitchen is its own MuJoCo model — different fixtures, joints and contact pairs — so batches are
+grouped by kitchen rather than padded to a common model; the runner runs one kitchen's episodes
+on the env of that kitchen).
+
+    env = MjxEnv([20])                                    # the runner's interface
+    state = env.reset(jax.random.key(0), env.episode(episode))
+    state = env.step(state, action)
+
+    batch = MjxBatch(20, impl="jax")                      # many episodes, one kitchen
+    bs = batch.reset(episodes)                            # a list of Episode (batch = its length)
+    bs = batch.step(bs, actions)                          # int32 [B] helper actions
+    bs.state.obs, bs.state.reward, bs.state.info["substeps"]
+
+States are kernel `State`s (world, episode, obs, reward, terminated, truncated, info with arrays
+only); `MjxEnv` keeps the device physics of recent states itself, keyed by `info["physics_token"]`
+(the runner only ever steps the latest state).
+"""
+
+from __future__ import annotations
+
+import collections
+import copy
+import functools
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from benchmark import catalogue as cat
+from benchmark import config
+from benchmark.kitchens.kitchen import Kitchen
+from benchmark.mjx import planner as pl
+from benchmark.mjx._quiet import mjx
+from benchmark.mjx.scene import load_scene
+from benchmark.physics import params as P
+from benchmark.world import env as kenv
+from benchmark.world import rules
+from benchmark.world import types as T
+from benchmark.world.bank import KitchenBank, build_bank
+from benchmark.world.episodes import Episode
+from benchmark.world.observe import Observation, observe
+from benchmark.world.state import EpisodeArrays, State, World
+
+F, N, G = cat.MAX_FIXTURES, cat.N_SLOTS, config.MAX_GOALS
+IMPLS = ("jax", "warp")
+_KEEP_STATES = 64  # recent states whose physics MjxEnv keeps on device
+_STATE_FIELDS = (
+    "time",
+    "qpos",
+    "qvel",
+    "act",
+    "ctrl",
+    "qfrc_applied",
+    "eq_active",
+    "qacc_warmstart",
+)
+
+
+@struct.dataclass
+class Physics:
+    """An episode's physics: MJX data and its per-episode model fields."""
+
+    data: mjx.Data
+    model: pl.EpisodeModel
+
+
+@struct.dataclass
+class BatchState:
+    state: State
+    physics: Physics
+
+
+class KitchenModel:
+    """One kitchen on device: the shared `mjx.Model`, its indices and a zero `mjx.Data`."""
+
+    def __init__(self, kitchen_id: int, impl: str = "jax"):
+        if impl not in IMPLS:
+            raise ValueError(f"unknown MJX implementation {impl!r}; choose one of {IMPLS}")
+        model, index = load_scene(kitchen_id)
+        self.kitchen_id, self.impl = int(kitchen_id), impl
+        self.model, self.scene_index = model, index
+        self.mx = mjx.put_model(model, impl=impl)
+        # The settle after a reset has every object down at once: more contact candidates.
+        settle = copy.copy(model)
+        for name, value in (("max_geom_pairs", P.MJX_RESET_GEOM_PAIRS),
+                            ("max_contact_points", P.MJX_RESET_CONTACT_POINTS)):  # fmt: skip
+            settle.numeric(name).data[:] = value
+        self.mx_reset = mjx.put_model(settle, impl=impl)
+        self.d0_reset = mjx.make_data(self.mx_reset)
+        self.ix = pl.make_index(model, index)
+        self.d0 = mjx.make_data(self.mx)
+
+
+def _physical_positions(d: mjx.Data, ix: pl.Index, bank, ep, obs: Observation, w: World):
+    """Object rows' position/height/distance from the bodies (as `PhysicsEnv` reports them)."""
+    slots = jnp.arange(N) >= F
+    body = d.qpos[ix.obj_qadr[:, None] + jnp.arange(3)[None, :]].astype(jnp.float32)
+    known = obs.visible & slots & ix.obj_present
+    pos = jnp.where(known[:, None], body, jnp.where(slots[:, None], 0.0, obs.position))
+    helper_xy = bank.cell_xy[ep.row, w.agent_cell[1]]
+    dist = jnp.where(
+        known, jnp.sqrt(jnp.sum((body[:, :2] - helper_xy) ** 2, -1)),
+        jnp.where(slots, 0.0, obs.distance),
+    )  # fmt: skip
+    return obs.replace(position=pos, height=pos[:, 2], distance=dist)
+
+
+def _emit(ix, bank, ep, w, d, cfg, info, reward, terminated, truncated) -> State:
+    obs = observe(bank, ep, w, cfg)
+    obs = _physical_positions(d, ix, bank, ep, obs, w)
+    info = {**info, **kenv._metrics_info(ep, w)}
+    return State(
+        world=w, episode=ep, obs=obs, reward=jnp.asarray(reward, jnp.float32),
+        terminated=jnp.asarray(terminated), truncated=jnp.asarray(truncated), info=info,
+    )  # fmt: skip
+
+
+def reset_episode(km: KitchenModel, bank: KitchenBank, ep: EpisodeArrays, cfg: config.EnvConfig):
+    """Physics at the start of an episode (`benchmark.physics.env.place_episode`), settled, and
+    the symbolic state read back from it. Returns (State, Physics)."""
+    ix = km.ix
+    ep = ep.replace(in_force_at=rules.in_force_table(ep.goals, ep.n_goals))
+    em = pl.episode_model(km.mx, ix, ep.capability)
+    mx = em.apply(km.mx_reset)
+    d = km.d0_reset
+    qpos = d.qpos
+    door = ix.door_kind > 0
+    qpos = pl.scatter(qpos, ix.door_q, ix.door_hi, door & ep.init_open[:F])
+    qpos = pl.scatter(qpos, ix.switch_q, P.SWITCH_TRAVEL, ix.switch_ok & ep.init_on[:F])
+    d = d.replace(qpos=qpos)
+    site = mjx.kinematics(mx, d).site_xpos
+    p, k = ep.init_parent, jnp.maximum(ep.init_spot, 0)
+    adr = ix.obj_qadr[:, None] + jnp.arange(7)[None, :]
+    ident = jnp.array([1.0, 0.0, 0.0, 0.0])
+    lift = jnp.array([0.0, 0.0, 0.002])
+    on_fix = ix.obj_present & (p >= 0) & (p < F)
+    pos = site[ix.spot_site[jnp.clip(p, 0, F - 1), k]] + lift
+    pose = jnp.concatenate([pos, jnp.broadcast_to(ident, (N, 4))], axis=1)
+    d = d.replace(qpos=pl.scatter(d.qpos, adr, pose, on_fix[:, None]))
+    on_obj = ix.obj_present & (p >= F)  # on a plate/pan/...: placed after what it rests on
+    pos = pl.object_spots(d, ix, ep)[jnp.maximum(p, 0), k] + lift
+    pose = jnp.concatenate([pos, jnp.broadcast_to(ident, (N, 4))], axis=1)
+    d = d.replace(qpos=pl.scatter(d.qpos, adr, pose, on_obj[:, None]))
+    for a in range(2):
+        xy = bank.cell_xy[ep.row, ep.agent_cell[a]]
+        qpos = d.qpos.at[ix.base_q[a]].set(jnp.concatenate([xy, ep.agent_yaw[a][None]]))
+        d = d.replace(qpos=qpos)
+        rest = jnp.concatenate([xy, pl.rest_height(em, ix, a)[None]])
+        d = pl.set_hand(d, ix, ep, a, rest, jnp.zeros(N, bool))
+    d = jax.lax.fori_loop(0, P.RESET_SETTLE_STEPS, lambda i, d: mjx.step(mx, d), d)
+    # Back to the actions' data layout (fewer contact slots); the next step recomputes the rest.
+    d = km.d0.replace(**{f: getattr(d, f) for f in _STATE_FIELDS})
+    zeros2 = jnp.zeros(2, jnp.int32)
+    w = World(
+        parent=jnp.full(N, -1, jnp.int32), spot=jnp.full(N, -1, jnp.int32),
+        holder=jnp.zeros(N, jnp.int32), is_open=jnp.zeros(N, bool), is_on=jnp.zeros(N, bool),
+        is_cooked=jnp.zeros(N, bool), agent_cell=ep.agent_cell.astype(jnp.int32),
+        agent_yaw=ep.agent_yaw.astype(jnp.float32), held=jnp.full(2, -1, jnp.int32),
+        last_action=zeros2, last_success=jnp.ones(2, bool), last_path=zeros2,
+        pointer=jnp.zeros((), jnp.int32), maker=jnp.zeros(G, jnp.int32),
+        credit=jnp.zeros(G, jnp.int32), paid=jnp.zeros(G, bool), step=jnp.zeros((), jnp.int32),
+        done=jnp.zeros((), bool),
+    )  # fmt: skip
+    w = pl.read_symbolic(km.mx, d, ix, ep, w)
+    # Goals true from the start are achieved (credited to nobody) before anyone acts.
+    cond = rules.goal_conditions(ep, w)
+    w, _, _ = rules.update_progress(ep, w, cond, T.NOBODY, cfg.lambda_e)
+    done = rules.task_done(ep, w)
+    w = w.replace(done=done)
+    info = {
+        "main_action": jnp.zeros((), jnp.int32),
+        "main_success": jnp.ones((), bool),
+        "helper_success": jnp.ones((), bool),
+        "path_length": zeros2,
+        "substeps": jnp.asarray(P.RESET_SETTLE_STEPS, jnp.int32),
+    }
+    state = _emit(ix, bank, ep, w, d, cfg, info, 0.0, done, False)
+    return state, Physics(data=d, model=em)
+
+
+def step_episode(km_mx, ix, bank: KitchenBank, cfg: config.EnvConfig, state: State, ph: Physics,
+                 action):  # fmt: skip
+    """One intentional step: the main agent's expert sub-action, then the helper's `action`
+    (`benchmark.physics.env.PhysicsEnv.step`). Returns (State, Physics)."""
+    ep, w0 = state.episode, state.world
+    lam = cfg.lambda_e
+    main_action = rules.expert_action(bank, ep, w0)
+    cond0 = rules.goal_conditions(ep, w0)
+    caps = jnp.stack([ep.capability.astype(jnp.float32), jnp.asarray(pl.HELPER_CAPABILITY)])
+    acts = jnp.stack([main_action, jnp.asarray(action, jnp.int32)])
+
+    def sub_action(carry, i):
+        # i = 0: the main agent; i = 1: the helper (skipped once the main agent finished the task).
+        w, d, em, cond, forbidden, done_main = carry
+        w1, d1, em1, ok, moved, n = pl.plan(
+            km_mx, bank, ix, ep, w, d, em, i, acts[i], caps[i], forbidden
+        )
+        w1, r, _ = rules.update_progress(ep, w1, cond, jnp.where(i == 0, T.MAIN, T.HELPER), lam)
+        skip = (i == 1) & done_main
+        w1, d1, em1 = pl._keep(skip, (w, d, em), (w1, d1, em1))
+        r = jnp.where(skip, 0.0, r)
+        ok = jnp.where(skip, True, ok)
+        n = jnp.where(skip, 0, n)
+        done_main = jnp.where(i == 0, rules.task_done(ep, w1), done_main)
+        carry = (w1, d1, em1, rules.goal_conditions(ep, w1), jnp.where(i == 0, moved, forbidden),
+                 done_main)  # fmt: skip
+        return carry, (ok, r, n)
+
+    init = (w0, ph.data, ph.model, cond0, jnp.int32(-1), jnp.bool_(False))
+    (w2, d, em, _, _, _), (oks, rs, ns) = jax.lax.scan(sub_action, init, jnp.arange(2))
+    done = rules.task_done(ep, w2)
+    n_step = w0.step + 1
+    w2 = w2.replace(step=n_step, done=done)
+    truncated = (n_step >= cfg.max_steps) & ~done
+    reward = (
+        config.REWARD_STEP
+        + jnp.where(oks[1], 0.0, config.REWARD_FAILED_ACTION)
+        + rs[0]
+        + rs[1]
+        + jnp.where(truncated, config.REWARD_NOT_DONE, 0.0)
+    )
+    info = {
+        "main_action": main_action.astype(jnp.int32),
+        "main_success": oks[0],
+        "helper_success": oks[1],
+        "path_length": w2.last_path,
+        "substeps": jnp.sum(ns).astype(jnp.int32),
+    }
+    new = _emit(ix, bank, ep, w2, d, cfg, info, reward, done, truncated)
+    new_ph = Physics(data=d, model=em)
+    finished = state.terminated | state.truncated  # a finished episode stays as it is
+    old = state.replace(reward=jnp.zeros((), jnp.float32))
+    old = old.replace(info={**old.info, "substeps": jnp.zeros((), jnp.int32)})
+    return pl._keep(finished, (old, ph), (new, new_ph))
+
+
+class MjxBatch:
+    """Many episodes of one kitchen on one device: `jit(vmap(reset/step))`."""
+
+    def __init__(
+        self,
+        kitchen: int | Kitchen,
+        impl: str = "jax",
+        env_config: config.EnvConfig | None = None,
+        **config_overrides,
+    ):
+        from benchmark.kitchens import load_kitchen
+
+        self.config = config.env_config(env_config, **config_overrides)
+        self.kitchen = kitchen if isinstance(kitchen, Kitchen) else load_kitchen(kitchen)
+        self.bank = build_bank([self.kitchen])
+        self.km = KitchenModel(int(self.kitchen.seed), impl)
+        mx, ix, cfg = self.km.mx, self.km.ix, self.config
+        reset = functools.partial(reset_episode, self.km, self.bank, cfg=cfg)
+        step = functools.partial(step_episode, mx, ix, self.bank, cfg)
+        self._reset = jax.jit(jax.vmap(lambda ep: BatchState(*reset(ep))))
+        self._step = jax.jit(jax.vmap(lambda bs, a: BatchState(*step(bs.state, bs.physics, a))))
+
+    def episodes(self, episodes: Sequence[Episode]) -> EpisodeArrays:
+        bad = [e for e in episodes if e.kitchen_id != self.kitchen.seed]
+        if bad:
+            raise ValueError(
+                f"MjxBatch of kitchen {self.kitchen.seed} got an episode of kitchen "
+                f"{bad[0].kitchen_id}: batches are grouped by kitchen"
+            )
+        return kenv.episode_arrays(self.bank, list(episodes))
+
+    def reset(self, episodes: Sequence[Episode] | EpisodeArrays) -> BatchState:
+        if not isinstance(episodes, EpisodeArrays):
+            episodes = self.episodes(episodes)
+        return self._reset(episodes)
+
+    def step(self, bs: BatchState, actions) -> BatchState:
+        return self._step(bs, jnp.asarray(actions, jnp.int32))
+
+
+class MjxEnv:
+    """The MJX backend with the kernel's interface (one episode at a time), for the runner and
+    the leaderboard; kitchens are put on device lazily, one model per kitchen."""
+
+    def __init__(
+        self,
+        kitchens: Sequence[int | Kitchen] = tuple(range(30)),
+        env_config: config.EnvConfig | None = None,
+        impl: str = "jax",
+        **config_overrides,
+    ):
+        from benchmark.kitchens import load_kitchen
+
+        self.config = config.env_config(env_config, **config_overrides)
+        if self.config.auto_reset:
+            raise ValueError("the MJX backend does not auto-reset; call reset() per episode")
+        if impl not in IMPLS:
+            raise ValueError(f"unknown MJX implementation {impl!r}; choose one of {IMPLS}")
+        self.impl = impl
+        self.kitchens = [k if isinstance(k, Kitchen) else load_kitchen(k) for k in kitchens]
+        self.bank = build_bank(self.kitchens)
+        self._models: dict[int, tuple[KitchenModel, object, object]] = {}
+        self._physics: collections.OrderedDict[int, Physics] = collections.OrderedDict()
+        self._token = 0
+
+    def kitchen(self, kitchen_id: int) -> Kitchen:
+        return self.kitchens[self.bank.row_of(kitchen_id)]
+
+    def episode(self, episodes: Episode | Sequence[Episode]) -> EpisodeArrays:
+        return kenv.episode_arrays(self.bank, episodes)
+
+    @property
+    def n_actions(self) -> int:
+        return T.N_ACTIONS
+
+    def _model(self, kitchen_id: int):
+        kid = int(kitchen_id)
+        if kid not in self._models:
+            km = KitchenModel(kid, self.impl)
+            mx, ix, cfg, bank = km.mx, km.ix, self.config, self.bank
+            reset = jax.jit(functools.partial(reset_episode, km, bank, cfg=cfg))
+            step = jax.jit(functools.partial(step_episode, mx, ix, bank, cfg))
+            self._models[kid] = (km, reset, step)
+        return self._models[kid]
+
+    def _keep(self, state: State, ph: Physics) -> State:
+        self._token += 1
+        self._physics[self._token] = ph
+        while len(self._physics) > _KEEP_STATES:
+            self._physics.popitem(last=False)
+        return state.replace(info={**state.info, "physics_token": np.asarray(self._token)})
+
+    def reset(self, key: jax.Array, episode: EpisodeArrays | Episode) -> State:
+        del key  # deterministic given the episode, like the other backends
+        if isinstance(episode, Episode):
+            episode = self.episode(episode)
+        if np.ndim(episode.row) != 0:
+            raise ValueError("MjxEnv runs one episode at a time (use MjxBatch for batches)")
+        _, reset, _ = self._model(int(episode.kitchen_id))
+        state, ph = reset(episode)
+        return self._keep(state, ph)
+
+    def step(self, state: State, action) -> State:
+        action = int(np.asarray(action))
+        T.decode_action(action)  # a clear error outside the table
+        token = int(state.info["physics_token"])
+        ph = self._physics.get(token)
+        if ph is None:
+            raise ValueError(
+                "this state's physics is no longer kept (MjxEnv keeps the latest "
+                f"{_KEEP_STATES} states); step the latest state"
+            )
+        _, _, step = self._model(int(state.episode.kitchen_id))
+        info = {k: v for k, v in state.info.items() if k != "physics_token"}
+        new, ph = step(state.replace(info=info), ph, jnp.asarray(action, jnp.int32))
+        return self._keep(new, ph)
+
+
+class MjxWarpEnv(MjxEnv):
+    """`MjxEnv` on MuJoCo Warp (`impl="warp"`; needs an NVIDIA GPU and the `warp` extra)."""
+
+    def __init__(self, kitchens=tuple(range(30)), env_config=None, **config_overrides):
+        super().__init__(kitchens, env_config, impl="warp", **config_overrides)

@@ -1,0 +1,610 @@
+"""The low-level planner in JAX: one intentional action as bounded phases of `mjx.step`, on device.
+
+This is `benchmark.physics.planner` (read it first: same phases, budgets, early exits and symbolic
+checks) written as pure functions of one episode's `mjx.Data`, so `jax.vmap` runs a batch of
+episodes and a whole intentional action stays on device:
+
+* the symbolic checks on *what* an action may act on use the kernel's own JAX rules
+  (`rules.TargetView`, `free_spot`, `interaction_cell`, `_yaw_to`) on the read-back state;
+* the kinematic edits (navigation, free-space hand motion, carrying, the hand-over presentation,
+  grasp welds) are array updates of qpos/qvel/ctrl/eq_active and the weld's relative pose;
+* the dynamic phases are one `lax.while_loop` with a single `mjx.step` in its body: every loop
+  iteration is one substep of the phase each episode is in (lift, failed-lift settle, settle after
+  a put, push, drawer pull, push settle); the early-exit tests are evaluated after every chunk of
+  `CHUNK` substeps, exactly where the CPU planner evaluates them, and an episode whose action is
+  done idles (its data is kept) until the batch is done. One `mjx.step` in the whole program keeps
+  compile time down; the main agent's and the helper's sub-actions run through the same loop.
+* read-back (`read_symbolic`): held from the grasp welds, containment from where the bodies are,
+  doors/switches from their joints, cooking by the kernel's rule.
+
+Per-episode actuator facts (reach = the lift slide's range, lift force = the actuator's force
+range) and the grasp welds' poses are model fields; they ride along as `EpisodeModel`, substituted
+into the shared `mjx.Model` inside the vmapped function.
+
+What differs from the CPU planner: the collision class of a carried stack cannot change on MJX
+(its contact candidates are fixed when the model is put on device), so a carried stack keeps its
+normal contacts. It hangs in free space above the agent's cell, where nothing else is, except when
+both agents carry on one cell and one load is an object receptacle; `benchmark parity` reports
+every disagreement this causes.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax import lax
+
+from benchmark import catalogue as cat
+from benchmark import config
+from benchmark.mjx._quiet import mjx
+from benchmark.physics import params as P
+from benchmark.world import rules
+from benchmark.world import types as T
+from benchmark.world.bank import KitchenBank
+from benchmark.world.state import EpisodeArrays, World
+
+F, N, S = cat.MAX_FIXTURES, cat.N_SLOTS, cat.MAX_SPOTS
+CHUNK = 3  # substeps between early-exit tests (as the CPU planner)
+HELPER_CAPABILITY = np.asarray(config.HELPER_CAPABILITY, np.float32)
+
+# Phases of the physics loop.
+END, LIFT, FAIL_SETTLE, SETTLE_MIN, SETTLE, PUSH, DRAWER, PUSH_SETTLE = range(8)
+_BUDGET = np.array(
+    [0, P.LIFT_STEPS, P.FAILED_LIFT_SETTLE_STEPS, P.SETTLE_MIN_STEPS,
+     P.SETTLE_STEPS - P.SETTLE_MIN_STEPS, P.PUSH_STEPS, P.DRAWER_PUSH_STEPS, P.PUSH_SETTLE_STEPS],
+    np.int32,
+)  # fmt: skip
+_MASS = np.array([cat.MASS_KG.get(n, 0.0) for n in cat.TYPE_NAMES], np.float32)
+_OBJ_OFF = np.zeros((cat.N_TYPES, S, 3), np.float32)
+_OBJ_NSPOT = np.zeros(cat.N_TYPES, np.int32)
+for _name, _offs in cat.OBJECT_SPOT_OFFSETS.items():
+    _OBJ_OFF[cat.TYPE_ID[_name], : len(_offs)] = _offs
+    _OBJ_NSPOT[cat.TYPE_ID[_name]] = len(_offs)
+
+
+@struct.dataclass
+class Index:
+    """A kitchen scene's raw MuJoCo indices as arrays (`benchmark.mjx.scene.SceneIndex`), padded
+    so that every gather has a valid address (masks say what exists)."""
+
+    obj_present: jnp.ndarray  # bool [N]
+    obj_qadr: jnp.ndarray  # int [N]
+    obj_dadr: jnp.ndarray  # int [N]
+    spot_site: jnp.ndarray  # int [F, S] (0 where none)
+    spot_ok: jnp.ndarray  # bool [F, S]
+    door_q: jnp.ndarray  # int [F]
+    door_d: jnp.ndarray
+    door_kind: jnp.ndarray  # 0 none, 1 hinge, 2 drawer
+    door_hi: jnp.ndarray  # float [F] the door/drawer joint's open end
+    switch_q: jnp.ndarray
+    switch_d: jnp.ndarray
+    switch_ok: jnp.ndarray  # bool [F]
+    weld: jnp.ndarray  # int [2, N] (0 where none)
+    base_q: jnp.ndarray  # [2, 3]
+    base_d: jnp.ndarray
+    hand_q: jnp.ndarray  # [2, 3]
+    hand_d: jnp.ndarray
+    hand_act: jnp.ndarray  # [2, 3]
+    lift_joint: jnp.ndarray  # [2]
+    lock_eq: jnp.ndarray  # [n_mw, 2]
+    lock_fixture: jnp.ndarray  # [n_mw]
+    drawer_brake: jnp.ndarray  # float [F]: friction / (moving mass + armature) of a drawer
+
+
+def make_index(model, ix) -> Index:
+    """`Index` from a compiled MjModel and its `SceneIndex`."""
+    z = lambda a: np.maximum(np.asarray(a), 0)  # noqa: E731
+    present = np.asarray(ix.obj_qadr) >= 0
+    door_hi = np.zeros(F, np.float32)
+    brake = np.ones(F, np.float32)
+    for f in range(F):
+        if ix.door_q[f] >= 0:
+            dof = int(ix.door_d[f])
+            door_hi[f] = model.jnt_range[model.dof_jntid[dof], 1]
+            body = model.dof_bodyid[dof]
+            fric = P.RESISTANCE * P.DRAWER_MAX_FORCE
+            brake[f] = fric / (model.body_subtreemass[body] + model.dof_armature[dof])
+    return jax.tree_util.tree_map(jnp.asarray, Index(
+        obj_present=present, obj_qadr=z(ix.obj_qadr), obj_dadr=z(ix.obj_dadr),
+        spot_site=z(ix.spot_site), spot_ok=np.asarray(ix.spot_site) >= 0, door_q=z(ix.door_q),
+        door_d=z(ix.door_d), door_kind=np.asarray(ix.door_kind), door_hi=door_hi,
+        switch_q=z(ix.switch_q), switch_d=z(ix.switch_d),
+        switch_ok=np.asarray(ix.switch_q) >= 0, weld=z(ix.weld),
+        base_q=np.asarray(ix.base_q), base_d=np.asarray(ix.base_d), hand_q=np.asarray(ix.hand_q),
+        hand_d=np.asarray(ix.hand_d), hand_act=np.asarray(ix.hand_act),
+        lift_joint=np.asarray(ix.lift_joint), lock_eq=np.asarray(ix.lock_eq).reshape(-1, 2),
+        lock_fixture=np.asarray(ix.lock_fixture), drawer_brake=brake,
+    ))  # fmt: skip
+
+
+@struct.dataclass
+class EpisodeModel:
+    """The per-episode model fields (substituted into the shared `mjx.Model`)."""
+
+    jnt_range: jnp.ndarray  # [njnt, 2]: the lift slides end at each agent's reach
+    actuator_forcerange: jnp.ndarray  # [nu, 2]: the lift actuators' force limit beta * g
+    eq_data: jnp.ndarray  # [neq, 11]: grasp welds' relative poses
+
+    def apply(self, mx: mjx.Model) -> mjx.Model:
+        return mx.replace(
+            jnt_range=self.jnt_range,
+            actuator_forcerange=self.actuator_forcerange,
+            eq_data=self.eq_data,
+        )
+
+
+def episode_model(mx: mjx.Model, ix: Index, capability) -> EpisodeModel:
+    """Actuator facts of the main agent's capability and the helper's (SPEC 3)."""
+    caps = jnp.stack([jnp.asarray(capability, jnp.float32), jnp.asarray(HELPER_CAPABILITY)])
+    reach = caps[:, 0] + P.REACH_OFFSET
+    f = caps[:, 1] * P.GRAVITY * (1.0 + P.LIFT_HEADROOM)
+    jr = mx.jnt_range.at[ix.lift_joint].set(
+        jnp.stack([jnp.full(2, P.HAND_MIN_Z, jnp.float32), reach], axis=1)
+    )
+    fr = mx.actuator_forcerange.at[ix.hand_act[:, 2]].set(jnp.stack([-f, f], axis=1))
+    return EpisodeModel(jnt_range=jr, actuator_forcerange=fr, eq_data=mx.eq_data)
+
+
+# ----------------------------------------------------------------------------- kinematic edits
+
+
+def _reach(em: EpisodeModel, ix: Index, a) -> jnp.ndarray:
+    return em.jnt_range[ix.lift_joint[a], 1]
+
+
+def rest_height(em: EpisodeModel, ix: Index, a) -> jnp.ndarray:
+    return jnp.minimum(P.HAND_REST_Z, _reach(em, ix, a))
+
+
+def _load(ep: EpisodeArrays, carry) -> jnp.ndarray:
+    return jnp.sum(jnp.where(carry, jnp.asarray(_MASS)[ep.entity_type], 0.0))
+
+
+def set_hand(d: mjx.Data, ix: Index, ep, a, xyz, carry, when=True) -> mjx.Data:
+    """Move agent a's hand (and the objects in `carry`, bool [N], rigidly) kinematically to xyz."""
+    xyz = jnp.asarray(xyz, d.qpos.dtype)
+    hq = ix.hand_q[a]
+    delta = xyz - d.qpos[hq]
+    qpos = d.qpos.at[hq].set(xyz)
+    qvel = d.qvel.at[ix.hand_d[a]].set(0.0)
+    sag = _load(ep, carry) * P.GRAVITY / P.HAND_KP
+    ctrl = d.ctrl.at[ix.hand_act[a]].set(xyz + jnp.array([0.0, 0.0, 1.0]) * sag)
+    move = carry & ix.obj_present
+    adr = ix.obj_qadr[:, None] + jnp.arange(3)[None, :]
+    qpos = qpos.at[adr].add(jnp.where(move[:, None], delta[None, :], 0.0))
+    dadr = ix.obj_dadr[:, None] + jnp.arange(6)[None, :]
+    qvel = qvel.at[dadr].multiply(jnp.where(move[:, None], 0.0, 1.0))
+    new = d.replace(qpos=qpos, qvel=qvel, ctrl=ctrl)
+    return _keep(when, new, d)
+
+
+def scatter(x: jnp.ndarray, idx, vals, mask) -> jnp.ndarray:
+    """x with x[idx] = vals where mask (masked-out writes are dropped, so padded indices that
+    alias a real address never clobber it)."""
+    idx = jnp.where(mask, idx, x.shape[0])
+    return x.at[idx].set(vals, mode="drop")
+
+
+def _keep(pred, new, old):
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), new, old)
+
+
+def obj_pos(d: mjx.Data, ix: Index, t) -> jnp.ndarray:
+    return d.qpos[ix.obj_qadr[t] + jnp.arange(3)]
+
+
+def hand_pos(d: mjx.Data, ix: Index, a) -> jnp.ndarray:
+    return d.qpos[ix.hand_q[a]]
+
+
+def base_xy(d: mjx.Data, ix: Index, a) -> jnp.ndarray:
+    return d.qpos[ix.base_q[a, :2]]
+
+
+def _quat_mat(q: jnp.ndarray) -> jnp.ndarray:
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return jnp.stack(
+        [
+            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            jnp.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            jnp.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def object_spots(d: mjx.Data, ix: Index, ep: EpisodeArrays) -> jnp.ndarray:
+    """[N, S, 3] world positions of every object receptacle's spots (its body pose)."""
+    adr = ix.obj_qadr[:, None] + jnp.arange(7)[None, :]
+    q = d.qpos[adr]
+    R = _quat_mat(q[:, 3:])
+    off = jnp.asarray(_OBJ_OFF)[ep.entity_type]  # [N, S, 3]
+    return q[:, None, :3] + jnp.einsum("nij,nsj->nsi", R, off)
+
+
+def _weld(d: mjx.Data, em: EpisodeModel, ix: Index, a, o, on, when=True):
+    """Activate (with the current relative pose) or release agent a's grasp weld on object o."""
+    eq = ix.weld[a, o]
+    rel = obj_pos(d, ix, o) - hand_pos(d, ix, a)  # the hand does not rotate: world = hand frame
+    quat = d.qpos[ix.obj_qadr[o] + 3 + jnp.arange(4)]
+    data = jnp.concatenate([jnp.zeros(3), rel, quat, jnp.ones(1), em.eq_data[eq, 11:]])
+    new_em = em.replace(eq_data=em.eq_data.at[eq].set(jnp.where(on, data, em.eq_data[eq])))
+    new_d = d.replace(eq_active=d.eq_active.at[eq].set(on))
+    # Released: it leaves the hand moving down a little (and so falls onto its support).
+    vz = ix.obj_dadr[o] + 2
+    new_d = new_d.replace(
+        qvel=new_d.qvel.at[vz].set(jnp.where(on, new_d.qvel[vz], -P.RELEASE_SPEED))
+    )
+    return _keep(when, new_d, d), _keep(when, new_em, em)
+
+
+def engage_interlocks(d: mjx.Data, ix: Index) -> mjx.Data:
+    if ix.lock_eq.shape[0] == 0:
+        return d
+    f = ix.lock_fixture
+    on = d.qpos[ix.switch_q[f]] > P.SWITCH_ON_READ
+    is_open = d.qpos[ix.door_q[f]] > P.DOOR_OPEN_READ
+    act = d.eq_active.at[ix.lock_eq[:, 0]].set(on).at[ix.lock_eq[:, 1]].set(is_open)
+    return d.replace(eq_active=act)
+
+
+# ----------------------------------------------------------------------------- read-back
+
+
+def read_articulation(d: mjx.Data, ix: Index) -> tuple[jnp.ndarray, jnp.ndarray]:
+    q = d.qpos
+    thr = jnp.where(ix.door_kind == 2, P.DRAWER_OPEN_READ, P.DOOR_OPEN_READ)
+    is_open = (ix.door_kind > 0) & (q[ix.door_q] > thr)
+    is_on = ix.switch_ok & (q[ix.switch_q] > P.SWITCH_ON_READ)
+    pad = jnp.zeros(N - F, bool)
+    return jnp.concatenate([is_open, pad]), jnp.concatenate([is_on, pad])
+
+
+def read_held(d: mjx.Data, ix: Index) -> jnp.ndarray:
+    """int [2]: the object each agent's active grasp weld holds, -1 for an empty hand."""
+    on = d.eq_active[ix.weld] & ix.obj_present[None, :]  # [2, N]
+    first = jnp.argmax(on, axis=1)
+    return jnp.where(on.any(axis=1), first, -1).astype(jnp.int32)
+
+
+def read_containment(d: mjx.Data, ix: Index, ep: EpisodeArrays, held, site_xpos):
+    """(parent [N], spot [N]) of every free object: the nearest placement spot within tolerance."""
+    fix = site_xpos[ix.spot_site]  # [F, S, 3]
+    objs = object_spots(d, ix, ep)[F:]  # [N - F, S, 3]
+    spots = jnp.concatenate([fix, objs]).reshape(N * S, 3)
+    owner = jnp.repeat(jnp.arange(N), S)
+    k = jnp.tile(jnp.arange(S), N)
+    valid = jnp.concatenate(
+        [ix.spot_ok, (jnp.arange(S)[None, :] < jnp.asarray(_OBJ_NSPOT)[ep.entity_type][F:, None])
+         & ix.obj_present[F:, None]]
+    ).reshape(N * S)  # fmt: skip
+    opos = d.qpos[ix.obj_qadr[:, None] + jnp.arange(3)[None, :]]  # [N, 3]
+    free = ix.obj_present & ~jnp.isin(jnp.arange(N), held)
+    diff = opos[:, None, :] - spots[None, :, :]
+    dxy2 = jnp.sum(diff[..., :2] ** 2, -1)
+    dz = jnp.abs(diff[..., 2])
+    ok = (dxy2 < P.SPOT_TOL_XY**2) & (dz < P.SPOT_TOL_Z) & valid[None, :]
+    ok &= owner[None, :] != jnp.arange(N)[:, None]
+    dist = jnp.where(ok, dxy2 + dz**2, jnp.inf)
+    best = jnp.argmin(dist, axis=1)
+    found = free & jnp.isfinite(jnp.min(dist, axis=1))
+    parent = jnp.where(found, owner[best], -1).astype(jnp.int32)
+    spot = jnp.where(found, k[best], -1).astype(jnp.int32)
+    return parent, spot
+
+
+def read_symbolic(mx: mjx.Model, d: mjx.Data, ix: Index, ep: EpisodeArrays, w: World) -> World:
+    """The symbolic state read back from physics (SPEC 1, 4) into `w`."""
+    site_xpos = mjx.kinematics(mx, d).site_xpos  # spots on drawers move with them
+    held = read_held(d, ix)
+    parent, spot = read_containment(d, ix, ep, held, site_xpos)
+    holder = jnp.zeros(N, jnp.int32)
+    for a in range(2):
+        holder = jnp.where((jnp.arange(N) == held[a]) & (held[a] >= 0), a + 1, holder)
+    is_open, is_on = read_articulation(d, ix)
+    w = w.replace(parent=parent, spot=spot, holder=holder, held=held, is_open=is_open, is_on=is_on)
+    return rules.cook(ep, w)
+
+
+# ----------------------------------------------------------------------------- one action
+
+
+@struct.dataclass
+class Loop:
+    """The physics loop's per-episode state."""
+
+    d: mjx.Data
+    em: EpisodeModel
+    phase: jnp.ndarray  # int: current phase (END when done)
+    sub: jnp.ndarray  # int: substeps taken in this phase
+    total: jnp.ndarray  # int: substeps taken by this action
+    # what the phases need to know
+    a: jnp.ndarray  # acting agent
+    t: jnp.ndarray  # target slot
+    z0: jnp.ndarray  # grasp height (lift) / nothing
+    dof: jnp.ndarray  # pushed dof
+    qadr: jnp.ndarray  # its qpos address
+    q0: jnp.ndarray  # its position at push start
+    end: jnp.ndarray  # the joint end it is pushed to
+    span: jnp.ndarray  # the joint's range width
+    force: jnp.ndarray
+    brake: jnp.ndarray
+    carry_t: jnp.ndarray  # bool [N] the picked stack
+    from_other: jnp.ndarray
+    held_at: jnp.ndarray  # [N, 7] the stack's pose before a hand-over lift
+    rose: jnp.ndarray
+
+
+def _until(lp: Loop, ix: Index) -> jnp.ndarray:
+    """The early-exit test of the current phase (evaluated after each chunk)."""
+    d = lp.d
+    q = d.qpos[lp.qadr]
+    v = d.qvel[lp.dof]
+    risen = d.qpos[ix.obj_qadr[lp.t] + 2] - lp.z0 >= P.LIFT_RISE
+    slow = jnp.max(jnp.abs(d.qvel[ix.obj_dadr[lp.t] + jnp.arange(3)])) < P.SETTLED_SPEED
+    at_end = (jnp.abs(q - lp.end) < 1e-3 * lp.span + 1e-4) & (jnp.abs(v) < 0.01)
+    stuck = (jnp.abs(q - lp.q0) < 1e-4) & (jnp.abs(v) < 1e-4)
+    drawer_rest = (jnp.abs(v) < 1e-3) & (d.qfrc_applied[lp.dof] == 0.0)
+    return jnp.select(
+        [lp.phase == LIFT, lp.phase == SETTLE, lp.phase == PUSH, lp.phase == DRAWER,
+         lp.phase == PUSH_SETTLE],
+        [risen, slow, at_end | stuck, drawer_rest, jnp.abs(v) < 1e-3],
+        False,
+    )  # fmt: skip
+
+
+def _enter(lp: Loop, ix: Index, ep, nxt) -> Loop:
+    """Leave the current phase for `nxt`, with the kinematic edits between them."""
+    d, em, a, t = lp.d, lp.em, lp.a, lp.t
+    other = 1 - a
+    rest_a = jnp.concatenate([base_xy(d, ix, a), rest_height(em, ix, a)[None]])
+    rest_o = jnp.concatenate([base_xy(d, ix, other), rest_height(em, ix, other)[None]])
+    lift_done = lp.phase == LIFT
+    rose = jnp.where(lift_done, nxt == END, lp.rose)
+    no_carry = jnp.zeros(N, bool)
+    # Lift succeeded: carry the stack at rest height (the giver's hand goes to rest).
+    ok = lift_done & rose
+    d = set_hand(d, ix, ep, a, rest_a, lp.carry_t, when=ok)
+    d = set_hand(d, ix, ep, other, rest_o, no_carry, when=ok & lp.from_other)
+    # Lift failed: release; a hand-over's giver never let go of its weight; hand to rest.
+    fail = lift_done & ~rose
+    d, em = _weld(d, em, ix, a, t, False, when=fail)
+    restore = fail & lp.from_other
+    adr = ix.obj_qadr[:, None] + jnp.arange(7)[None, :]
+    dadr = ix.obj_dadr[:, None] + jnp.arange(6)[None, :]
+    back = restore & lp.carry_t & ix.obj_present
+    qpos = scatter(d.qpos, adr, lp.held_at, back[:, None])
+    qvel = d.qvel.at[dadr].multiply(jnp.where(back[:, None], 0.0, 1.0))
+    eq = ix.weld[other, t]
+    act = d.eq_active.at[eq].set(jnp.where(restore, True, d.eq_active[eq]))
+    d = d.replace(qpos=qpos, qvel=qvel, eq_active=act)
+    d = set_hand(d, ix, ep, a, rest_a, no_carry, when=fail)
+    # A push ends: the force comes off.
+    push_done = (lp.phase == PUSH) | (lp.phase == DRAWER)
+    frc = d.qfrc_applied.at[lp.dof].set(jnp.where(push_done, 0.0, d.qfrc_applied[lp.dof]))
+    d = d.replace(qfrc_applied=frc)
+    return lp.replace(d=d, em=em, phase=nxt, sub=0, rose=rose)
+
+
+def _next_phase(lp: Loop, until) -> jnp.ndarray:
+    return jnp.select(
+        [lp.phase == LIFT, lp.phase == SETTLE_MIN, lp.phase == PUSH, lp.phase == DRAWER],
+        [jnp.where(until, END, FAIL_SETTLE), SETTLE, PUSH_SETTLE, PUSH_SETTLE],
+        END,
+    )
+
+
+def run_physics(mx: mjx.Model, lp: Loop, ix: Index, ep) -> Loop:
+    """Step the phases until this episode's action is done (one `mjx.step` per iteration)."""
+
+    def cond(lp: Loop):
+        return lp.phase != END
+
+    def body(lp: Loop):
+        d = lp.d
+        # A drawer is pulled until its friction will brake it to a stop at the end of travel.
+        left = (lp.end - d.qpos[lp.qadr]) * jnp.sign(lp.force)
+        v = d.qvel[lp.dof]
+        pull = jnp.where(left > v * v / (2 * lp.brake) + 1e-3, lp.force, 0.0)
+        frc = d.qfrc_applied.at[lp.dof].set(
+            jnp.where(lp.phase == DRAWER, pull, d.qfrc_applied[lp.dof])
+        )
+        d = mjx.step(lp.em.apply(mx), d.replace(qfrc_applied=frc))
+        lp = lp.replace(d=d, sub=lp.sub + 1, total=lp.total + 1)
+        budget = jnp.asarray(_BUDGET)[lp.phase]
+        chunk = jnp.where(lp.phase == DRAWER, 1, CHUNK)
+        check = (lp.sub % chunk == 0) | (lp.sub >= budget)
+        until = check & _until(lp, ix)
+        leave = until | (lp.sub >= budget)
+        return _keep(leave, _enter(lp, ix, ep, _next_phase(lp, until)), lp)
+
+    return lax.while_loop(cond, body, lp)
+
+
+def plan(
+    mx: mjx.Model, bank: KitchenBank, ix: Index, ep: EpisodeArrays, w: World, d: mjx.Data,
+    em: EpisodeModel, a, action, capability, forbidden,
+):  # fmt: skip
+    """Agent a's intentional action (`benchmark.physics.planner.Planner.act` in JAX). Returns
+    (world, data, episode model, success, moved object or -1, substeps)."""
+    other = 1 - a
+    action = jnp.asarray(action, jnp.int32)
+    in_table = (action >= 0) & (action < T.N_ACTIONS)
+    act_ = jnp.where(in_table, action, 0)
+    verb = jnp.where(act_ == 0, T.WAIT, 1 + (act_ - 1) // N)
+    t = jnp.where(act_ == 0, 0, (act_ - 1) % N)
+    hand = w.held[a]
+    loc = rules.TargetView(bank, ep, w, t, hand)
+    present = (loc.type != 0) & (verb != T.WAIT)
+    row = ep.row
+    cur = w.agent_cell[a]
+    dest = jnp.where(present, rules.interaction_cell(bank, ep, w, loc, t, a), cur)
+    path = bank.cell_dist[row, cur, dest].astype(jnp.int32)
+    other_xy = bank.cell_xy[row, w.agent_cell[other]]
+    look = jnp.where(present, loc.pos[:2], other_xy)
+    yaw = rules._yaw_to(bank.cell_xy[row, dest], look, w.agent_yaw[a])
+    # Navigate (kinematic): the base to the interaction cell, facing the target; the load follows.
+    carry_a = _stack(w, hand)
+    xy = bank.cell_xy[row, dest]
+    qpos = d.qpos.at[ix.base_q[a]].set(jnp.concatenate([xy, yaw[None]]))
+    d = d.replace(qpos=qpos, qvel=d.qvel.at[ix.base_d[a]].set(0.0))
+    d = set_hand(d, ix, ep, a, jnp.concatenate([xy, hand_pos(d, ix, a)[2:]]), carry_a)
+
+    empty = hand < 0
+    etype = loc.type
+    pick = (
+        (verb == T.PICKUP) & present & jnp.asarray(cat.IS_PICKUPABLE)[etype] & empty & ~loc.enclosed
+        & (t != forbidden) & ((loc.holder == other + 1) | (loc.root_holder == T.NOBODY))
+    )  # fmt: skip
+    hand_type = ep.entity_type[jnp.maximum(hand, 0)]
+    nests = (t >= F) & jnp.asarray(cat.IS_OBJECT_RECEPTACLE)[hand_type]
+    openable = jnp.asarray(cat.IS_OPENABLE)[etype]
+    put_can = (
+        (verb == T.PUT) & present & ~empty & jnp.asarray(cat.IS_RECEPTACLE)[etype] & (t != hand)
+        & (loc.root_holder == T.NOBODY) & ~loc.enclosed & (~openable | loc.is_open) & ~nests
+    )  # fmt: skip
+    k_free, has_free, _ = rules.free_spot(bank, ep, w, t, loc.pos[2], etype)
+    put = put_can & has_free
+    door_verb = (verb == T.OPEN) | (verb == T.CLOSE)
+    sw_verb = (verb == T.TOGGLE_ON) | (verb == T.TOGGLE_OFF)
+    capable = jnp.where(door_verb, openable, jnp.asarray(cat.IS_TOGGLEABLE)[etype])
+    tf = jnp.minimum(t, F - 1)
+    exists = jnp.where(door_verb, ix.door_kind[tf] > 0, ix.switch_ok[tf])
+    push = (door_verb | sw_verb) & present & capable & (t < F) & exists
+
+    # PickUp: a hand-over's giver presents it within reach; reach it; weld; lift.
+    from_other = pick & (loc.holder == other + 1)
+    carry_t = _stack(w, t)
+    reach_a = _reach(em, ix, a)
+    h_o = hand_pos(d, ix, other)
+    present_at = jnp.concatenate([h_o[:2], jnp.minimum(h_o[2], reach_a - 0.05)[None]])
+    d = set_hand(d, ix, ep, other, present_at, carry_t, when=from_other)
+    target = obj_pos(d, ix, t)
+    lo = P.HAND_MIN_Z
+    z = jnp.clip(target[2], lo, reach_a)
+    reached = jnp.abs(z - target[2]) <= P.REACH_TOL
+    rest_a = jnp.concatenate([base_xy(d, ix, a), rest_height(em, ix, a)[None]])
+    d = set_hand(d, ix, ep, a, rest_a, jnp.zeros(N, bool), when=pick & ~reached)
+    lifting = pick & reached
+    d = set_hand(d, ix, ep, a, jnp.concatenate([target[:2], z[None]]), jnp.zeros(N, bool),
+                 when=lifting)  # fmt: skip
+    d, em = _weld(d, em, ix, a, t, True, when=lifting)
+    held_at = d.qpos[ix.obj_qadr[:, None] + jnp.arange(7)[None, :]]
+    eq_o = ix.weld[other, t]
+    d = d.replace(eq_active=d.eq_active.at[eq_o].set(
+        jnp.where(lifting & from_other, False, d.eq_active[eq_o])))  # fmt: skip
+    lift_ctrl = target[2] + P.LIFT_HEIGHT + _load(ep, carry_t) * P.GRAVITY / P.HAND_KP
+    ci = ix.hand_act[a, 2]
+    d = d.replace(ctrl=d.ctrl.at[ci].set(jnp.where(lifting, lift_ctrl, d.ctrl[ci])))
+
+    # Put: carry it over the first free spot, release a little above, let it settle.
+    o = jnp.maximum(hand, 0)
+    site_xpos = mjx.kinematics(em.apply(mx), d).site_xpos
+    spot = jnp.where(t < F, site_xpos[ix.spot_site[tf, k_free]], object_spots(d, ix, ep)[t, k_free])
+    grasp_off = obj_pos(d, ix, o) - hand_pos(d, ix, a)
+    ptarget = spot + jnp.array([0.0, 0.0, P.PLACE_CLEARANCE]) - grasp_off
+    pz = jnp.clip(ptarget[2], lo, reach_a)
+    placed = put & (jnp.abs(pz - ptarget[2]) <= P.REACH_TOL)
+    d = set_hand(d, ix, ep, a, rest_a, carry_a, when=put & ~placed)
+    d = set_hand(d, ix, ep, a, ptarget, carry_a, when=placed)
+    d, em = _weld(d, em, ix, a, o, False, when=placed)
+    d = set_hand(d, ix, ep, a, hand_pos(d, ix, a) + jnp.array([0.0, 0.0, 0.05]), jnp.zeros(N, bool),
+                 when=placed)  # fmt: skip
+
+    # Open/Close/ToggleOn/Off: push with capability x maximum against the friction loss.
+    d = jax.tree_util.tree_map(lambda x, y: jnp.where(push, x, y), engage_interlocks(d, ix), d)
+    drawer = door_verb & (ix.door_kind[tf] == 2)
+    dof = jnp.where(door_verb, ix.door_d[tf], ix.switch_d[tf])
+    qadr = jnp.where(door_verb, ix.door_q[tf], ix.switch_q[tf])
+    fmax = jnp.where(
+        door_verb, jnp.where(drawer, P.DRAWER_MAX_FORCE, P.DOOR_MAX_TORQUE), P.SWITCH_MAX_FORCE
+    )
+    cap = jnp.asarray(capability, jnp.float32)
+    ability = jnp.select(
+        [verb == T.OPEN, verb == T.CLOSE, verb == T.TOGGLE_ON], [cap[2], cap[3], cap[4]], cap[5]
+    )
+    sign = jnp.where((verb == T.OPEN) | (verb == T.TOGGLE_ON), 1.0, -1.0)
+    force = sign * ability * fmax
+    hi = jnp.where(door_verb, ix.door_hi[tf], P.SWITCH_TRAVEL)
+    end = jnp.where(sign > 0, hi, 0.0)
+    before_open, before_on = read_articulation(d, ix)
+    frc = d.qfrc_applied.at[dof].set(jnp.where(push & ~drawer, force, d.qfrc_applied[dof]))
+    d = d.replace(qfrc_applied=frc)
+
+    phase = jnp.select(
+        [lifting, placed, push & drawer, push], [LIFT, SETTLE_MIN, DRAWER, PUSH], END
+    )
+    lp = Loop(
+        d=d, em=em, phase=phase, sub=jnp.int32(0), total=jnp.int32(0), a=jnp.asarray(a, jnp.int32),
+        t=jnp.where(placed, o, t), z0=target[2], dof=dof, qadr=qadr, q0=d.qpos[qadr], end=end,
+        span=hi, force=force, brake=ix.drawer_brake[tf], carry_t=carry_t, from_other=from_other,
+        held_at=held_at, rose=jnp.bool_(False),
+    )  # fmt: skip
+    # Only what this action moves is simulated with contacts: the rest is parked out of reach of
+    # everything during the loop and put back exactly after it (as sleeping bodies stay put on
+    # the CPU backend), so MJX's nearest-pairs broad phase sees only the pairs that matter.
+    p_t = w.parent[t]
+    under = jnp.where((p_t >= F) & lifting, p_t, -1)  # the plate/pan a picked object rests on
+    in_drawer = (w.parent == tf) | ((w.parent >= 0) & (w.parent[jnp.maximum(w.parent, 0)] == tf))
+    moving = (
+        _stack(w, w.held[0]) | _stack(w, w.held[1]) | (lifting & carry_t) | _stack(w, under)
+        | (placed & (carry_a | ((t >= F) & _stack(w, t)))) | (push & drawer & in_drawer)
+    )  # fmt: skip
+    parked = ix.obj_present & ~moving & (lp.phase != END)
+    d, saved = park(d, ix, parked)
+    lp = run_physics(mx, lp.replace(d=d), ix, ep)
+    d, em = unpark(lp.d, ix, parked, saved), lp.em
+    rest_a = jnp.concatenate([base_xy(d, ix, a), rest_height(em, ix, a)[None]])
+    d = set_hand(d, ix, ep, a, rest_a, jnp.zeros(N, bool), when=placed)
+
+    # Read back (only when something was simulated: else nothing moved but kinematic edits).
+    back = read_symbolic(mx, d, ix, ep, w)
+    w = _keep(lp.total > 0, back, w)
+    after_open, after_on = read_articulation(d, ix)
+    want = (verb == T.OPEN) | (verb == T.TOGGLE_ON)
+    before = jnp.where(door_verb, before_open[tf], before_on[tf])
+    after = jnp.where(door_verb, after_open[tf], after_on[tf])
+    push_ok = push & (before != want) & (after == want)
+    put_ok = placed & (w.parent[o] == t) & (w.held[a] < 0)
+    ok = jnp.select(
+        [verb == T.WAIT, verb == T.PICKUP, verb == T.PUT], [in_table, lifting & lp.rose, put_ok],
+        push_ok,
+    )  # fmt: skip
+    ok = ok & (present | (verb == T.WAIT))
+    moved = jnp.where(verb == T.PICKUP, t, jnp.where(verb == T.PUT, hand, -1))
+    moved = jnp.where(ok & ((verb == T.PICKUP) | (verb == T.PUT)), moved, -1)
+    w = w.replace(
+        agent_cell=w.agent_cell.at[a].set(dest),
+        agent_yaw=w.agent_yaw.at[a].set(yaw.astype(jnp.float32)),
+        last_action=w.last_action.at[a].set(action),
+        last_success=w.last_success.at[a].set(ok),
+        last_path=w.last_path.at[a].set(path),
+    )
+    return w, d, em, ok, moved.astype(jnp.int32), lp.total
+
+
+def park(d: mjx.Data, ix: Index, parked) -> tuple[mjx.Data, tuple]:
+    """Move the `parked` objects (bool [N]) far above the kitchen, apart; returns their poses."""
+    adr = ix.obj_qadr[:, None] + jnp.arange(7)[None, :]
+    dadr = ix.obj_dadr[:, None] + jnp.arange(6)[None, :]
+    saved = (d.qpos[adr], d.qvel[dadr])
+    spot = jnp.stack([jnp.arange(N) * 1.0, jnp.full(N, -30.0), jnp.full(N, 40.0)], axis=1)
+    qpos = scatter(d.qpos, adr[:, :3], spot, parked[:, None])
+    qvel = scatter(d.qvel, dadr, 0.0, parked[:, None])
+    return d.replace(qpos=qpos, qvel=qvel), saved
+
+
+def unpark(d: mjx.Data, ix: Index, parked, saved) -> mjx.Data:
+    adr = ix.obj_qadr[:, None] + jnp.arange(7)[None, :]
+    dadr = ix.obj_dadr[:, None] + jnp.arange(6)[None, :]
+    qpos = scatter(d.qpos, adr, saved[0], parked[:, None])
+    qvel = scatter(d.qvel, dadr, saved[1], parked[:, None])
+    return d.replace(qpos=qpos, qvel=qvel)
+
+
+def _stack(w: World, t) -> jnp.ndarray:
+    """bool [N]: object t (if >= 0) and what rests on it."""
+    idx = jnp.arange(N)
+    return (t >= 0) & ((idx == t) | (w.parent == t))
