@@ -1,12 +1,14 @@
 """Cost of recording every episode with rerun (`--record DIR --record-episodes all`) on the kernel.
 
     python bench/replay_overhead.py [--agent oracle_necessary] [--seeds 3] [--episodes N]
-                                    [--repeats 2] [--dir D]
+                                    [--repeats 3] [--backend kernel] [--dir D]
 
 Runs `benchmark.runner.evaluate` on the protocol's episodes (the 420 of `--seeds 3`, or the first
-`--episodes` of them in manifest order) with and without recording, alternating the two `--repeats` times in
-the same process after one warm-up of each (JAX compilation, kitchen geometry), and reports the
-ratio of the best times: recorded / plain (the issue asks for at most 1.5). Each timed `evaluate` is
+`--episodes` of them in manifest order) on the kernel backend (the one the issue names; `benchmark
+run`'s default is the physics backend) with and without recording, alternating the two `--repeats`
+times in the same process after one warm-up of each (JAX compilation, kitchen geometry), and
+reports the ratio of the best (minimum) times: recorded / plain (the issue asks for at most 1.5);
+the medians and their ratio are reported too. Each timed `evaluate` is
 a whole run as `benchmark run` does it: the manifest check, building the environment, the episodes,
 and `episodes.jsonl` appended and fsynced per episode; the recorded run also writes one .rrd per
 episode (their mean size is reported), all into a temporary directory under `--dir` (default: the
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -35,7 +38,8 @@ def main() -> None:
     ap.add_argument("--agent", default="oracle_necessary")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=0, help="the first N episodes (0 = all)")
-    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--backend", default="kernel")
     ap.add_argument("--dir", default=None, help="where the runs write (a temporary directory)")
     args = ap.parse_args()
 
@@ -54,8 +58,8 @@ def main() -> None:
             rec = RecordOptions(str(out / "rrd"), "all") if record else None
             t0, c0 = time.perf_counter(), time.process_time()
             result = evaluate(
-                args.agent, seeds=args.seeds, kitchens=kitchens, manifest=man_path, out_dir=out,
-                record=rec,
+                args.agent, seeds=args.seeds, kitchens=kitchens, backend=args.backend,
+                manifest=man_path, out_dir=out, record=rec,
             )  # fmt: skip
             dt = time.perf_counter() - t0
             cpu.append(time.process_time() - c0)
@@ -78,6 +82,7 @@ def main() -> None:
 
         sizes: list[int] = []
         cpu: list[float] = []
+        load_start = os.getloadavg()[0]
         run(False, "warm_plain")
         run(True, "warm_rec")
         plain, recorded = [], []
@@ -87,13 +92,18 @@ def main() -> None:
             plain_cpu.append(cpu[-1])
             recorded.append(run(True, f"rec{i}"))
             recorded_cpu.append(cpu[-1])
-            print(f"repeat {i}: plain {plain[-1]:.2f} s, recorded {recorded[-1]:.2f} s", flush=True)
+            print(
+                f"repeat {i}: plain {plain[-1]:.2f} s ({plain_cpu[-1]:.2f} s CPU), "
+                f"recorded {recorded[-1]:.2f} s ({recorded_cpu[-1]:.2f} s CPU)",
+                flush=True,
+            )
     base, value = min(plain), min(recorded)
     n = len(entries)
     print(
-        f"{n} episodes of {args.agent}: plain {base:.2f} s ({1e3 * base / n:.1f} ms/episode), "
-        f"recorded {value:.2f} s ({1e3 * value / n:.1f} ms/episode), "
-        f"{sizes[-1] / n / 1024:.0f} KiB per .rrd"
+        f"{n} episodes of {args.agent} ({args.backend}): plain {base:.2f} s "
+        f"({1e3 * base / n:.1f} ms/episode), recorded {value:.2f} s ({1e3 * value / n:.1f} "
+        f"ms/episode), ratio {value / base:.3f} wall, "
+        f"{min(recorded_cpu) / min(plain_cpu):.3f} CPU; {sizes[-1] / n / 1024:.0f} KiB per .rrd"
     )
     emit(
         f"replay_overhead_{args.agent}",
@@ -102,8 +112,10 @@ def main() -> None:
         "s",
         base,
         agent=args.agent,
+        backend=args.backend,
         episodes=n,
         repeats=args.repeats,
+        statistic="minimum over the repeats (value, baseline, ratio, cpu_ratio); medians too",
         plain_s=plain,
         recorded_s=recorded,
         kib_per_episode=round(sizes[-1] / n / 1024, 1),
@@ -111,6 +123,11 @@ def main() -> None:
         plain_cpu_s=plain_cpu,
         recorded_cpu_s=recorded_cpu,
         cpu_ratio=min(recorded_cpu) / min(plain_cpu),
+        median_ratio=statistics.median(recorded) / statistics.median(plain),
+        median_cpu_ratio=statistics.median(recorded_cpu) / statistics.median(plain_cpu),
+        ms_per_episode_plain=round(1e3 * base / n, 2),
+        ms_per_episode_recorded=round(1e3 * value / n, 2),
+        load_average_start=load_start,
         load_average=os.getloadavg()[0],
     )
 

@@ -275,10 +275,12 @@ def test_beliefs_are_logged_next_to_the_truth(scripted):
     assert p_true[record["length"]] == pytest.approx(0.0)  # later goals are not in the beliefs
     believed = [r["StateChange:state"][0] for r in rows["/timeline/goal/believed"]]
     assert believed == ["KeepOpen(Fridge_0)"]  # constant beliefs: one state change
-    assert [r["StateChange:state"][0] for r in rows["/timeline/capability/true"]] == ["open"]
-    cap = {r["step"]: r["Scalars:scalars"][0] for r in rows["/beliefs/capability/p_true"]}
+    # A dict keyed by capability types is a capability-type distribution.
+    assert [r["StateChange:state"][0] for r in rows["/timeline/capability_type/true"]] == ["open"]
+    cap = {r["step"]: r["Scalars:scalars"][0] for r in rows["/beliefs/capability_type/p_true"]}
     assert cap[0] == pytest.approx(0.6)
-    assert rows["/beliefs/confidence"][0]["Scalars:scalars"] == [0.5]
+    conf = [r for r in rows["/beliefs/other/confidence"] if not r.get("static")]
+    assert conf[0]["Scalars:scalars"] == [0.5]
     assert "/truth/capability" in rows
 
 
@@ -559,3 +561,137 @@ def test_direct_arrow_columns_equal_reruns_own_conversion():
             assert isinstance(b, rec.ArrowColumn), (rows.archetype.__name__, names)
             x, y = a.as_arrow_array(), b.as_arrow_array()
             assert x.type == y.type and x.equals(y), (rows.archetype.__name__, names, x, y)
+
+
+# ----------------------------------------------------------------------------- real agents' beliefs
+
+
+def _record_real_agent(tmp_path: Path, spec: str, n_steps: int, **kwargs):
+    """Record the first `n_steps` steps of episode EPISODE_INDEX with a registered helper, and
+    the raw `beliefs()` it returned after reset and after each step."""
+    import jax
+
+    from agents import make_agent
+    from benchmark.replay import open_recorder
+    from benchmark.world.env import SmartHelpEnv
+    from benchmark.world.public import EpisodeInfo, to_numpy
+
+    entry = _entries()[EPISODE_INDEX]
+    env = SmartHelpEnv([KITCHEN])
+    ep = mf.episode_of(entry)
+    kitchen = env.kitchen(KITCHEN)
+    agent = make_agent(spec, **kwargs)
+    state = env.reset(jax.random.key(0), env.episode(ep))
+    agent.reset(EpisodeInfo.from_kitchen(kitchen))
+    rec = open_recorder(tmp_path, entry, ep, kitchen, spec)
+    rec.on_reset(state, agent)
+    raw = [agent.beliefs()]
+    for _ in range(n_steps):
+        action = agent.act(to_numpy(state.obs))
+        prev, state = state, env.step(state, action)
+        rec.on_step(prev, action, state, agent)
+        raw.append(agent.beliefs())
+    rec.close({"length": n_steps})
+    assert not rec.failed
+    return read_rows(rec.path), raw, kitchen.entity_name
+
+
+def _series(rows, entity: str) -> dict[int, list[float]]:
+    return {r["step"]: r["Scalars:scalars"] for r in rows.get(entity, []) if not r.get("static")}
+
+
+def _goal_label(goal, names) -> str:
+    kind, x, r = goal
+    return f"{T.GOAL_KINDS[kind]}({names[x]}" + (f", {names[r]})" if r >= 0 else ")")
+
+
+def _check_goal_beliefs(rows, expected: list[list[tuple[str, float]]]) -> None:
+    """`expected[k]`: the (goal, p) pairs the agent reported at step k, most probable first;
+    `p_true` is the probability of the true current goal (the `timeline/goal/true` lane)."""
+    from benchmark.replay.recorder import entity_part
+
+    steps = [k for k, pairs in enumerate(expected) if pairs]  # (om has none before evidence)
+    assert steps and _steps(rows["/beliefs_now/goal"]) == steps
+    p_true = _series(rows, "/beliefs/goal/p_true")
+    believed = {r["step"]: r["StateChange:state"][0] for r in rows["/timeline/goal/believed"]}
+    truth = {r["step"]: r["StateChange:state"][0] for r in rows["/timeline/goal/true"]}
+    lane, text = None, {r["step"]: r["TextDocument:text"][0] for r in rows["/beliefs_text"]}
+    for k in steps:
+        pairs = expected[k]
+        for label, p in pairs:  # one series per goal hypothesis, named by the goal
+            series = _series(rows, f"/beliefs/goal/p/{entity_part(label)}")
+            assert series[k] == pytest.approx([p], abs=1e-9), (k, label)
+            assert label in text[k]
+        lane = believed.get(k, lane)
+        assert lane == pairs[0][0], k  # the argmax lane, logged on change
+        true_goal = truth[max(s for s in truth if s <= k)]
+        assert p_true[k] == pytest.approx([dict(pairs).get(true_goal, 0.0)], abs=1e-9)
+    top = expected[steps[0]][0][0]
+    static = [r for r in rows[f"/beliefs/goal/p/{entity_part(top)}"] if r.get("static")]
+    assert static and static[0]["SeriesLines:names"] == [top]
+
+
+def test_bip_beliefs_are_recorded_with_their_values_at_each_step(tmp_path):
+    rows, raw, names = _record_real_agent(tmp_path, "bip", n_steps=3)
+    assert all(b["predictor"] == "bip" for b in raw)
+    # bip: goal_top [{goal, name, p}], capability_type_probs {type: p}, n_evidence_steps.
+    expected = [
+        sorted(((g["name"], g["p"]) for g in b["goal_top"]), key=lambda x: -x[1]) for b in raw
+    ]
+    assert [g["name"] for g in raw[0]["goal_top"]] == [
+        _goal_label(g["goal"], names) for g in raw[0]["goal_top"]
+    ]
+    _check_goal_beliefs(rows, expected)
+    from benchmark import config
+
+    cap = _series(rows, "/beliefs/capability_type/p")
+    p_true = _series(rows, "/beliefs/capability_type/p_true")
+    for k, b in enumerate(raw):
+        probs = [b["capability_type_probs"][t] for t in config.CAPABILITY_TYPES]
+        assert cap[k] == pytest.approx(probs, abs=1e-9)
+        assert p_true[k] == pytest.approx([b["capability_type_probs"]["open"]], abs=1e-9)
+    names_row = next(r for r in rows["/beliefs/capability_type/p"] if r.get("static"))
+    assert names_row["SeriesLines:names"] == list(config.CAPABILITY_TYPES)
+    assert [r["StateChange:state"][0] for r in rows["/timeline/capability_type/true"]] == ["open"]
+    last = len(raw) - 1
+    believed = [r for r in rows["/timeline/capability_type/believed"] if r["step"] <= last][-1]
+    probs = raw[last]["capability_type_probs"]
+    assert believed["StateChange:state"] == [max(probs, key=probs.get)]
+    evidence = _series(rows, "/beliefs/other/n_evidence_steps")
+    assert [evidence[k][0] for k in range(len(raw))] == [b["n_evidence_steps"] for b in raw]
+    assert _rrd_verify(next(tmp_path.glob("*.rrd"))).returncode == 0
+
+
+def test_mcts_beliefs_are_recorded_with_their_values_at_each_step(tmp_path):
+    """mcts wraps its predictor's beliefs (om's goal_distribution and capability estimate, or
+    bip's when no opponent model is available) and adds the planned goal."""
+    rows, raw, names = _record_real_agent(tmp_path, "mcts", n_steps=2, simulations=2)
+    inner = [b["predictor_beliefs"] for b in raw]
+    if "goal_distribution" in inner[0]:  # om
+        expected = [
+            sorted(
+                ((_goal_label(g, names), p) for g, p in b["goal_distribution"]), key=lambda x: -x[1]
+            )[:8]
+            for b in inner
+        ]
+    else:  # bip
+        expected = [
+            sorted(((g["name"], g["p"]) for g in b["goal_top"]), key=lambda x: -x[1]) for b in inner
+        ]
+    _check_goal_beliefs(rows, expected)
+    planned = {r["step"]: r["StateChange:state"][0] for r in rows.get("/timeline/goal/planned", [])}
+    for k, b in enumerate(raw):
+        if b.get("planned_goal") is not None and k in planned:
+            assert planned[k] == _goal_label(b["planned_goal"], names)
+    assert any(b.get("planned_goal") is not None for b in raw) == bool(planned)
+    if "goal_distribution" in inner[0]:  # om: the estimated capability next to the true one
+        est = _series(rows, "/beliefs/capability/estimate")
+        true = _series(rows, "/beliefs/capability/true")
+        ep = mf.episode_of(_entries()[EPISODE_INDEX])
+        known = [k for k, b in enumerate(inner) if b.get("capability")]
+        assert known and sorted(est) == known  # (none before the first observation)
+        for k in known:
+            assert est[k] == pytest.approx(inner[k]["capability"]["vector"], abs=1e-9)
+            assert true[k] == pytest.approx(np.asarray(ep.capability, np.float64), abs=1e-6)
+            types = _series(rows, "/beliefs/capability_type/p")[k]
+            assert types == pytest.approx(inner[k]["capability"]["type_probs"], abs=1e-9)

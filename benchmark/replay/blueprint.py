@@ -31,8 +31,12 @@ SIGHT = "world/helper_view"  # lines from the helper's eye to every entity it se
 LANES = "timeline"  # StateChange lanes: goal/true, goal/believed, fixtures/<name>/{door,power}
 LOG = "log"  # TextLog: both agents' actions, goal events, the episode's start and end
 METRICS = "metrics"  # Scalars: reward, return, goal counts
-BELIEFS = "beliefs"  # the agent's beliefs() over time: series, p(true)
-BELIEF_BARS = "beliefs_now"  # the agent's beliefs() at the current step, as bar charts
+BELIEFS = "beliefs"  # the agent's beliefs() over time: goal/{p_true,p/<goal>},
+# capability_type/{p_true,p}, capability/{estimate,true,mean_abs_error}, other/<key>
+BELIEF_BARS = "beliefs_now"  # the agent's beliefs() at the current step, as bar charts:
+# goal (top hypotheses, most probable first), capability_type (in CAPABILITY_TYPES order),
+# capability (the estimated vector)
+BELIEFS_DOC = "beliefs_text"  # TextDocument: the beliefs at the current step, named, with the truth
 TRUTH = "truth"  # the hidden truth next to the beliefs (capability vector)
 GOALS_DOC = "goals"  # TextDocument: the goal list with progress
 EPISODE_DOC = "episode"  # TextDocument: the episode and, at the end, its record
@@ -58,15 +62,31 @@ def default_blueprint() -> Any:
     plots = rrb.Tabs(
         rrb.TimeSeriesView(origin=METRICS, name="reward & goals"),
         rrb.Vertical(
-            rrb.BarChartView(origin=BELIEF_BARS, name="beliefs now"),
-            rrb.TimeSeriesView(origin=BELIEFS, name="beliefs over time"),
-            rrb.BarChartView(origin=TRUTH, name="true capability"),
+            rrb.Horizontal(
+                rrb.BarChartView(origin=f"{BELIEF_BARS}/goal", name="goal now (top, see text)"),
+                rrb.BarChartView(
+                    origin=f"{BELIEF_BARS}/capability_type", name="capability type now"
+                ),
+            ),
+            rrb.TimeSeriesView(origin=f"{BELIEFS}/goal", name="goal beliefs"),
+            rrb.TimeSeriesView(
+                origin=BELIEFS,
+                contents=[f"+ /{BELIEFS}/capability_type/**", f"+ /{BELIEFS}/capability/**"],
+                name="capability beliefs vs truth",
+            ),
             name="beliefs",
+        ),
+        rrb.Vertical(
+            rrb.BarChartView(origin=f"{BELIEF_BARS}/capability", name="capability estimate"),
+            rrb.BarChartView(origin=TRUTH, name="true capability"),
+            rrb.TimeSeriesView(origin=f"{BELIEFS}/other", name="other beliefs"),
+            name="capability",
         ),
     )
     log = rrb.TextLogView(origin=LOG, name="actions & goal events")
     docs = rrb.Tabs(
         rrb.TextDocumentView(origin=GOALS_DOC, name="goal list"),
+        rrb.TextDocumentView(origin=BELIEFS_DOC, name="beliefs"),
         rrb.TextDocumentView(origin=EPISODE_DOC, name="episode"),
     )
     return rrb.Blueprint(

@@ -50,6 +50,7 @@ import pyarrow as pa
 from benchmark import catalogue as cat
 from benchmark import config
 from benchmark.kitchens.kitchen import EYE_HEIGHT
+from benchmark.replay import beliefs as bel
 from benchmark.replay import blueprint as bp
 from benchmark.replay import geometry as geo
 from benchmark.world import types as T
@@ -468,6 +469,8 @@ class EpisodeRecorder:
         self.helper_failures = 0
         self._truth_logged = False
         self._identity_written = False
+        self._series_named: set[str] = set()
+        self.true_capability = np.asarray(episode.capability, np.float64)
         self._lanes: dict[str, str] = {}  # lane entity -> last state logged
         self._rows: dict[tuple[str, Any], Rows] = {}
         self._since_flush = 0
@@ -748,60 +751,83 @@ class EpisodeRecorder:
         )
 
     def _beliefs(self, k: int, agent: Any, s: Snapshot) -> None:
-        """The agent's `beliefs()` (if it has any), logged at once (see docs/replay.md)."""
+        """The agent's `beliefs()` (if it has any), in the forms `beliefs.normalize` reads, next
+        to the truth (see docs/replay.md)."""
         fn = getattr(agent, "beliefs", None)
         if not callable(fn):
             return
         try:
-            beliefs = fn()
-        except Exception:
+            b = bel.normalize(fn(), self.names)
+        except Exception:  # an agent's beliefs() never stops the recording
             return
-        if not isinstance(beliefs, dict) or not beliefs:
+        if b is None:
             return
         rr = self.rr
         if not self._truth_logged:
             self._truth_logged = True
-            cap = np.asarray(self.episode.capability, np.float64)
-            self._log(f"{bp.TRUTH}/capability", None, rr.BarChart(cap))
+            self._log(f"{bp.TRUTH}/capability", None, rr.BarChart(self.true_capability))
         p = int(s.pointer)
-        truth = {
-            "goal": self.goal_names[p] if p < self.n_goals else None,
-            "capab": self.episode.capability_type,
-        }
-        for key, value in beliefs.items():
-            name = entity_part(str(key))
-            true_label = next((v for t, v in truth.items() if t in name.lower()), None)
-            if isinstance(value, dict):
-                items = [(str(a), float(b)) for a, b in value.items() if _is_number(b)]
-                if not items:
-                    continue
-                labels = [a for a, _ in items]
-                arr = np.asarray([b for _, b in items], np.float64)
-                self._log(f"{bp.BELIEF_BARS}/{name}", k, rr.BarChart(arr))
-                self._lane(k, f"{name}/believed", labels[int(np.argmax(arr))])
-                if true_label is not None:
-                    self._lane(k, f"{name}/true", str(true_label))
-                    p_true = dict(items).get(str(true_label), 0.0)
-                    self._log(f"{bp.BELIEFS}/{name}/p_true", k, rr.Scalars(p_true))
-                if len(items) <= 12:
-                    self._log(
-                        f"{bp.BELIEFS}/{name}/values",
-                        k,
-                        rr.Scalars(arr),
-                        rr.SeriesLines(names=labels),
-                    )
-            elif isinstance(value, list | tuple | np.ndarray):
-                try:
-                    arr = np.asarray(value, np.float64).ravel()
-                except (TypeError, ValueError):
-                    continue
-                if not arr.size or not np.all(np.isfinite(arr)):
-                    continue
-                self._log(f"{bp.BELIEF_BARS}/{name}", k, rr.BarChart(arr))
-                if arr.size <= 12:
-                    self._log(f"{bp.BELIEFS}/{name}/values", k, rr.Scalars(arr))
-            elif _is_number(value):
-                self._log(f"{bp.BELIEFS}/{name}", k, rr.Scalars(float(value)))
+        true_goal = self.goal_names[p] if p < self.n_goals else None
+        true_type = str(self.episode.capability_type)
+        if b.goal:
+            labels = [g for g, _ in b.goal]
+            probs = np.asarray([q for _, q in b.goal], np.float64)
+            self._log(f"{bp.BELIEF_BARS}/goal", k, rr.BarChart(probs))
+            self._lane(k, "goal/believed", labels[0])
+            self._scalar(f"{bp.BELIEFS}/goal/p_true", k, dict(b.goal).get(true_goal, 0.0))
+            for label, q in b.goal:
+                self._scalar(f"{bp.BELIEFS}/goal/p/{entity_part(label)}", k, q, name=label)
+        if b.planned_goal:
+            self._lane(k, "goal/planned", b.planned_goal)
+        if b.capability_type:
+            probs = np.asarray(list(b.capability_type.values()), np.float64)
+            self._log(f"{bp.BELIEF_BARS}/capability_type", k, rr.BarChart(probs))
+            self._lane(k, "capability_type/believed", bel.CAP_TYPES[int(np.argmax(probs))])
+            self._lane(k, "capability_type/true", true_type)
+            self._scalar(
+                f"{bp.BELIEFS}/capability_type/p_true", k, b.capability_type.get(true_type, 0.0)
+            )
+            self._scalars(f"{bp.BELIEFS}/capability_type/p", k, probs, bel.CAP_TYPES)
+        if b.capability is not None:
+            est = np.asarray(b.capability, np.float64)
+            self._log(f"{bp.BELIEF_BARS}/capability", k, rr.BarChart(est))
+            names = [f"{n} (estimate)" for n in bel.CAP_NAMES]
+            self._scalars(f"{bp.BELIEFS}/capability/estimate", k, est, names)
+            names = [f"{n} (true)" for n in bel.CAP_NAMES]
+            self._scalars(f"{bp.BELIEFS}/capability/true", k, self.true_capability, names)
+            err = float(np.mean(np.abs(est - self.true_capability)))
+            self._scalar(f"{bp.BELIEFS}/capability/mean_abs_error", k, err)
+        for key, value in b.scalars.items():
+            self._scalar(f"{bp.BELIEFS}/other/{entity_part(key)}", k, value, name=key)
+        for key, dist in b.dists.items():  # other label -> number beliefs
+            name = entity_part(key)
+            labels, arr = list(dist), np.asarray(list(dist.values()), np.float64)
+            self._log(f"{bp.BELIEF_BARS}/{name}", k, rr.BarChart(arr))
+            self._lane(k, f"{name}/believed", labels[int(np.argmax(arr))])
+            if len(labels) <= 12:
+                self._scalars(f"{bp.BELIEFS}/other/{name}", k, arr, labels)
+        for key, nums in b.lists.items():
+            name = entity_part(key)
+            arr = np.asarray(nums, np.float64)
+            self._log(f"{bp.BELIEF_BARS}/{name}", k, rr.BarChart(arr))
+            if arr.size <= 12:
+                self._scalars(
+                    f"{bp.BELIEFS}/other/{name}", k, arr, [f"{key}[{i}]" for i in range(arr.size)]
+                )
+        text = bel.summary_markdown(b, true_goal, true_type, k)
+        self._row(bp.BELIEFS_DOC, rr.TextDocument).add(k, text=text, media_type="text/markdown")
+
+    def _scalar(self, entity: str, k: int, value: float, name: str | None = None) -> None:
+        self._scalars(entity, k, np.asarray([value], np.float64), None if name is None else [name])
+
+    def _scalars(self, entity: str, k: int, values: np.ndarray, names: Any = None) -> None:
+        """A Scalars row (one series per value); the series' names once, as static."""
+        self._row(entity, self.rr.Scalars, batched=True).add(
+            k, scalars=np.asarray(values, np.float64)
+        )
+        if names is not None and entity not in self._series_named:
+            self._series_named.add(entity)
+            self._log(entity, None, self.rr.SeriesLines(names=list(names)))
 
     def _property(self, values: dict[str, Any], **extra: Any) -> Any:
         """The `episode` recording property: the episode's identity (and, at the end, result)."""
@@ -830,14 +856,6 @@ class EpisodeRecorder:
         else:
             self._extra.append(self._property({}))
         self._flush(final=True)
-
-
-def _is_number(x: Any) -> bool:
-    return (
-        isinstance(x, int | float | np.integer | np.floating)
-        and not isinstance(x, bool)
-        and bool(np.isfinite(x))
-    )
 
 
 # ----------------------------------------------------------------------------- per-kitchen cache
