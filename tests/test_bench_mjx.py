@@ -1,0 +1,66 @@
+"""bench/mjx_throughput.py on CPU at tiny sizes: the C baselines run, a missing MJX implementation
+is reported in the JSON instead of crashing, and the last stdout line is the result object."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "bench" / "mjx_throughput.py"
+RESULT = ROOT / "bench" / "results" / "mjx_throughput_pytest_quick.json"
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    """Kitchen 20's exported scene and reset states in a temporary scene directory."""
+    out = tmp_path_factory.mktemp("mjxscenes")
+    env = {**os.environ, "SMART_HELP_MJX_SCENES": str(out)}
+    code = "from benchmark.mjx.scene import export_scenes; export_scenes([20])"
+    subprocess.run([sys.executable, "-c", code], env=env, check=True, cwd=ROOT, timeout=120)
+    args = [sys.executable, str(SCRIPT), "--export-states", "--kitchen", "20", "--export-n", "3"]
+    subprocess.run(args, env=env, check=True, cwd=ROOT, timeout=120, capture_output=True)
+    return out
+
+
+def test_random_actions_stay_in_the_mask():
+    sys.path.insert(0, str(ROOT))
+    from bench.mjx_throughput import _random_actions
+
+    rng = np.random.default_rng(0)
+    mask = rng.random((64, 40)) < 0.2
+    mask[:, 7] = True  # every row allows something
+    a = _random_actions(rng, mask)
+    assert a.shape == (64,) and a.dtype == np.int32
+    assert mask[np.arange(64), a].all()
+    assert len(set(a.tolist())) > 5  # not always the same action
+
+
+def test_quick_run_reports_c_baselines_and_missing_impl(scenes):
+    env = {**os.environ, "SMART_HELP_MJX_SCENES": str(scenes), "PYTHONUNBUFFERED": "1"}
+    # "nosuch" has no MJX implementation: it must be recorded as an error, not crash the run.
+    args = [sys.executable, str(SCRIPT), "--quick", "--parts", "c,physics", "--impls", "nosuch",
+            "--tag", "pytest_quick"]  # fmt: skip
+    try:
+        run = subprocess.run(args, env=env, cwd=ROOT, capture_output=True, text=True, timeout=240)
+        assert run.returncode == 0, run.stderr[-2000:]
+        last = json.loads(run.stdout.strip().splitlines()[-1])
+        assert RESULT.exists()
+    finally:
+        RESULT.unlink(missing_ok=True)
+    assert set(last) >= {"metric", "value", "unit", "baseline", "ratio", "machine", "command"}
+    c = last["c_physics"]
+    assert {(r["sleep"], r["threads"]) for r in c} >= {(True, 1), (False, 1)}
+    assert all(r["steps_per_s"] > 0 and r["batch"] >= r["threads"] for r in c)
+    assert last["baseline"] == pytest.approx(
+        next(r["steps_per_s"] for r in c if r["sleep"] and r["threads"] == 1), rel=1e-3
+    )
+    bad = last["mjx_physics"]["nosuch"]
+    assert bad["rows"] == [] and "put_model" in bad["error"]
+    assert last["sizes"]["max_nefc"] > 0 and last["sizes"]["njmax"] >= 64
