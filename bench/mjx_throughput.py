@@ -39,6 +39,7 @@ import json
 import multiprocessing as mp
 import os
 import shlex
+import signal
 import sys
 import time
 import traceback
@@ -252,6 +253,16 @@ def time_chunks(run, args, calls_for, repeats: int) -> tuple[float, int]:
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
     return float(np.median(times)), calls
+
+
+class Stopped(Exception):
+    """SIGTERM (an outer time limit): the measurement in progress is abandoned, the rest skipped."""
+
+
+def _stop(signum, frame) -> None:
+    global DEADLINE
+    DEADLINE = 0.0
+    raise Stopped("stopped by SIGTERM (time limit)")
 
 
 def over_budget() -> bool:
@@ -573,6 +584,7 @@ def main() -> None:
     a = p.parse_args()
     global DEADLINE
     DEADLINE = time.perf_counter() + a.budget_s
+    signal.signal(signal.SIGTERM, _stop)  # `timeout` on the device: keep what was measured
     if a.export_states:
         log(f"saved {export_states(a.kitchen, a.export_n)}")
         return
