@@ -285,10 +285,28 @@ def hand_positions(kitchen: Kitchen, world: Any, reach: float = 0.0) -> np.ndarr
 def object_positions(kitchen: Kitchen, world: Any, reach: float = 0.0) -> np.ndarray:
     """[N, 3] positions of every slot's object (fixture rows: their centre), as the kernel places
     them (`rules.Locate.pos`); carried objects are drawn `reach` metres in front of the carrier."""
+    w = (world.parent, world.spot, world.holder, world.agent_cell, world.agent_yaw)
+    return object_positions_batch(kitchen, *(np.asarray(x)[None] for x in w), reach=reach)[0]
+
+
+def object_positions_batch(
+    kitchen: Kitchen,
+    parent: np.ndarray,
+    spot: np.ndarray,
+    holder: np.ndarray,
+    agent_cell: np.ndarray,
+    agent_yaw: np.ndarray,
+    reach: float = 0.0,
+) -> np.ndarray:
+    """`object_positions` for T states at once: [T, N] parent/spot/holder, [T, 2] agent cells and
+    yaws -> [T, N, 3] (the recorder places a whole buffer of steps in one call)."""
     etype = np.asarray(kitchen.entity_type)
-    parent, spot = np.asarray(world.parent), np.asarray(world.spot)
-    holder = np.asarray(world.holder)
-    hands = hand_positions(kitchen, world, reach)
+    parent, spot, holder = np.asarray(parent), np.asarray(spot), np.asarray(holder)
+    t = np.arange(parent.shape[0])[:, None]
+    yaw = np.asarray(agent_yaw, np.float32)
+    xy = np.asarray(kitchen.cell_xy, np.float32)[np.asarray(agent_cell)]  # [T, 2, 2]
+    xy = xy + reach * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+    hands = np.concatenate([xy, np.full((*xy.shape[:2], 1), HAND_HEIGHT, np.float32)], axis=-1)
     spot_pos = np.asarray(kitchen.spot_pos, np.float32)
     p1 = np.maximum(parent, 0)
     p1_obj = (parent >= F) & (parent >= 0)
@@ -297,18 +315,19 @@ def object_positions(kitchen: Kitchen, world: Any, reach: float = 0.0) -> np.nda
     def spot_of(f, k):
         return spot_pos[np.clip(f, 0, F - 1), np.maximum(k, 0)]
 
-    q, q_holder = parent[p1], holder[p1]
-    parent_pos = np.where(
-        (q_holder > 0)[:, None], hands[np.clip(q_holder - 1, 0, 1)], spot_of(q, spot[p1])
-    )
+    def hand_of(h):
+        return hands[t, np.clip(h - 1, 0, 1)]
+
+    q, q_holder, q_spot = parent[t, p1], holder[t, p1], spot[t, p1]
+    parent_pos = np.where((q_holder > 0)[..., None], hand_of(q_holder), spot_of(q, q_spot))
     nested = parent_pos + OBJ_SPOT_OFF[etype[p1], sp]
     obj = np.where(
-        (holder > 0)[:, None],
-        hands[np.clip(holder - 1, 0, 1)],
-        np.where(p1_obj[:, None], nested, spot_of(p1, sp)),
+        (holder > 0)[..., None],
+        hand_of(holder),
+        np.where(p1_obj[..., None], nested, spot_of(p1, sp)),
     )
     fixture = np.asarray(kitchen.fixture_pos, np.float32)[np.minimum(np.arange(N), F - 1)]
-    return np.where((np.arange(N) < F)[:, None], fixture, obj).astype(np.float32)
+    return np.where((np.arange(N) < F)[None, :, None], fixture[None], obj).astype(np.float32)
 
 
 class NavPaths:

@@ -206,6 +206,15 @@ class Rows:
         if self.batched:
             self.lengths.append(int(n or 0))
 
+    def add_block(self, steps: list[int], lengths: list[int], **fields: Any) -> None:
+        """Several batched rows at once: `lengths[i]` instances at `steps[i]`; each field is a
+        flat array of all their instances (or a list, e.g. of line strips)."""
+        self.times += [int(k) for k in steps]
+        self.lengths += [int(x) for x in lengths]
+        for name, value in fields.items():
+            column = self.fields.setdefault(name, [])
+            column.extend(value) if isinstance(value, list) else column.append(value)
+
     def columns(self, fast: bool = True) -> list:
         """The buffered rows as component columns (and clears the buffer). `fast` builds the
         Arrow arrays directly (`ArrowColumn`) where the component's Arrow type is known from an
@@ -470,6 +479,7 @@ class EpisodeRecorder:
         self._truth_logged = False
         self._identity_written = False
         self._series_named: set[str] = set()
+        self._frames: list[tuple[int, Snapshot, Any]] = []  # steps not yet placed in the scene
         self.true_capability = np.asarray(episode.capability, np.float64)
         self._lanes: dict[str, str] = {}  # lane entity -> last state logged
         self._rows: dict[tuple[str, Any], Rows] = {}
@@ -546,17 +556,19 @@ class EpisodeRecorder:
 
     def _flush(self, final: bool = False) -> None:
         """Turn the buffers into chunks and rewrite the file with everything so far."""
-        from rerun.chunk import ChunkStore
+        from rerun.chunk import LazyChunkStream
 
         if not final and not self._identity_written:
             # A file written before the end names its episode; `close` writes the full property.
             self._identity_written = True
             self._extra.append(self._property({}))
+        self._place_frames()
         self.chunks += rows_to_chunks(self._rows) + self._extra
         self._extra = []
         self._since_flush = 0
         tmp = self.path.with_name(f".{self.path.name}.tmp")
-        ChunkStore.from_chunks(self.chunks).write_rrd(
+        # Straight from the chunks (a ChunkStore would first index and compact them).
+        LazyChunkStream.from_iter(self.chunks).write_rrd(
             tmp, application_id=APP_ID, recording_id=self.recording_id
         )
         os.replace(tmp, self.path)
@@ -647,31 +659,11 @@ class EpisodeRecorder:
             self._flush()  # (an ended episode is written by `close`, which follows)
 
     def _world(self, k: int, prev: Snapshot | None, s: Snapshot, moves) -> None:
+        """The scene at step k: objects, agents and sight lines are placed for the whole buffer
+        of steps at the next write (`_place_frames`, vectorised); doors, switches and their
+        lanes here, when they change."""
         rr, st = self.rr, self.static
-        positions = geo.object_positions(self.kitchen, s, reach=HAND_REACH)
-        self._row(bp.OBJECTS, rr.Points3D, batched=True).add(k, positions=positions[st.objects])
-        # Agents: bodies, facing arrows, the helper's view fan, then the cells walked this step.
-        xy = st.cell_xy[s.agent_cell]
-        yaw = np.asarray(s.agent_yaw, np.float32)
-        c, sn = np.cos(yaw), np.sin(yaw)
-        agents = self._row(bp.AGENTS, rr.Capsules3D, batched=True)
-        agents.add(k, translations=np.column_stack([xy, [BODY_RADIUS, BODY_RADIUS]]))
-        self._row(bp.AGENTS, rr.Arrows3D, batched=True).add(
-            k, origins=np.column_stack([xy, [1.5, 1.5]]),
-            vectors=np.column_stack([c * 0.45, sn * 0.45, [0.0, 0.0]]),
-        )  # fmt: skip
-        fan = st.fan @ np.array([[c[1], -sn[1], 0], [sn[1], c[1], 0], [0, 0, 1]], np.float32).T
-        fan[:, :2] += xy[1]
-        strips = [fan] + [st.nav.polyline(src, dst) for _, src, dst in moves or ()]
-        self._row(bp.AGENTS, rr.LineStrips3D, batched=True).add(
-            k, strips=strips, colors=[FOV_COLOR, *(AGENT_COLORS[AGENTS[a]] for a, _, _ in moves or ())],
-            radii=[0.01] + [0.025] * (len(strips) - 1),
-        )  # fmt: skip
-        seen = np.flatnonzero(s.visible)
-        eye = np.array([*xy[1], EYE_HEIGHT], np.float32)
-        lines = np.empty((len(seen), 2, 3), np.float32)
-        lines[:, 0], lines[:, 1] = eye, positions[seen]
-        self._row(bp.SIGHT, rr.LineStrips3D, batched=True).add(k, strips=list(lines))
+        self._frames.append((k, s, moves or ()))
         # Doors and switches, re-sent together when either changes (one chunk).
         if prev is None or np.any(prev.is_open != s.is_open) or np.any(prev.is_on != s.is_on):
             if st.doors:
@@ -698,6 +690,62 @@ class EpisodeRecorder:
         if prev is not None:
             for i in np.flatnonzero(s.is_cooked & ~prev.is_cooked):
                 self._text(k, f"{self.names[i]} is cooked")
+
+    def _place_frames(self) -> None:
+        """Objects, agents (bodies, facing arrows, the helper's view fan, the cells walked) and
+        the helper's sight lines for every buffered step, as blocks of rows."""
+        frames, self._frames = self._frames, []
+        if not frames:
+            return
+        rr, st = self.rr, self.static
+        ks = [k for k, _, _ in frames]
+        snaps = [s for _, s, _ in frames]
+        n = len(frames)
+        cells = np.stack([s.agent_cell for s in snaps])  # [T, 2]
+        yaw = np.stack([s.agent_yaw for s in snaps]).astype(np.float32)  # [T, 2]
+        pos = geo.object_positions_batch(
+            self.kitchen, np.stack([s.parent for s in snaps]), np.stack([s.spot for s in snaps]),
+            np.stack([s.holder for s in snaps]), cells, yaw, reach=HAND_REACH,
+        )  # fmt: skip
+        n_obj = len(st.objects)
+        self._row(bp.OBJECTS, rr.Points3D, batched=True).add_block(
+            ks, [n_obj] * n, positions=pos[:, st.objects].reshape(-1, 3)
+        )
+        xy = st.cell_xy[cells]  # [T, 2, 2]
+        c, sn = np.cos(yaw), np.sin(yaw)
+        col = lambda v: np.full((n, 2, 1), v, np.float32)  # noqa: E731
+        self._row(bp.AGENTS, rr.Capsules3D, batched=True).add_block(
+            ks, [2] * n, translations=np.concatenate([xy, col(BODY_RADIUS)], -1).reshape(-1, 3)
+        )
+        self._row(bp.AGENTS, rr.Arrows3D, batched=True).add_block(
+            ks, [2] * n, origins=np.concatenate([xy, col(1.5)], -1).reshape(-1, 3),
+            vectors=np.stack([c * 0.45, sn * 0.45, np.zeros_like(c)], -1).reshape(-1, 3),
+        )  # fmt: skip
+        # The helper's view fan, turned to its yaw: fan[t] = st.fan @ R(yaw_t).T + its position.
+        ch, sh = c[:, 1], sn[:, 1]
+        fx, fy = st.fan[:, 0], st.fan[:, 1]
+        fans = np.empty((n, len(st.fan), 3), np.float32)
+        fans[..., 0] = ch[:, None] * fx - sh[:, None] * fy + xy[:, 1, 0, None]
+        fans[..., 1] = sh[:, None] * fx + ch[:, None] * fy + xy[:, 1, 1, None]
+        fans[..., 2] = st.fan[:, 2]
+        strips, colors, radii, lengths = [], [], [], []
+        for t, (_, _, moves) in enumerate(frames):
+            strips.append(fans[t])
+            strips += [st.nav.polyline(src, dst) for _, src, dst in moves]
+            colors += [FOV_COLOR, *(AGENT_COLORS[AGENTS[a]] for a, _, _ in moves)]
+            radii += [0.01] + [0.025] * len(moves)
+            lengths.append(1 + len(moves))
+        self._row(bp.AGENTS, rr.LineStrips3D, batched=True).add_block(
+            ks, lengths, strips=strips, colors=colors, radii=radii
+        )
+        visible = np.stack([s.visible for s in snaps])  # [T, N]
+        tt, ii = np.nonzero(visible)
+        lines = np.empty((len(tt), 2, 3), np.float32)
+        lines[:, 0, :2], lines[:, 0, 2] = xy[tt, 1], EYE_HEIGHT
+        lines[:, 1] = pos[tt, ii]
+        self._row(bp.SIGHT, rr.LineStrips3D, batched=True).add_block(
+            ks, visible.sum(1).tolist(), strips=list(lines)
+        )
 
     def _fixture_lanes(self, k: int, f: int, s: Snapshot) -> None:
         name = entity_part(self.names[f])
