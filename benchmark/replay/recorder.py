@@ -135,12 +135,12 @@ class Snapshot:
 
     __slots__ = (
         "parent", "spot", "holder", "is_open", "is_on", "is_cooked", "agent_cell", "held",
-        "last_action", "last_success", "last_path", "pointer", "credit", "paid", "step", "done",
+        "last_path", "pointer", "credit", "paid", "step", "done",
         "visible", "main_action", "main_success", "helper_success", "terminated", "truncated",
         "agent_yaw", "reward",
     )  # fmt: skip
     _WORLD_ARRAYS = ("parent", "spot", "holder", "is_open", "is_on", "is_cooked", "agent_cell",
-                     "held", "last_action", "last_success", "last_path", "credit", "paid")  # fmt: skip
+                     "held", "last_path", "credit", "paid")  # fmt: skip
 
     @classmethod
     def of(cls, state: Any) -> Snapshot:
