@@ -135,7 +135,7 @@ class Snapshot:
 
     __slots__ = (
         "parent", "spot", "holder", "is_open", "is_on", "is_cooked", "agent_cell", "held",
-        "last_path", "pointer", "credit", "paid", "step", "done",
+        "last_path", "pointer", "credit", "paid", "step",
         "visible", "main_action", "main_success", "helper_success", "terminated", "truncated",
         "agent_yaw", "reward",
     )  # fmt: skip
@@ -152,7 +152,7 @@ class Snapshot:
             s = cls.__new__(cls)
             for name in cls._WORLD_ARRAYS:
                 setattr(s, name, np.asarray(getattr(w, name)))
-            s.pointer, s.step, s.done = int(w.pointer), int(w.step), bool(w.done)
+            s.pointer, s.step = int(w.pointer), int(w.step)
             s.visible = np.asarray(state.obs.visible, bool)
             s.main_action, s.main_success = int(info["main_action"]), bool(info["main_success"])
             s.helper_success = bool(info["helper_success"])
@@ -171,7 +171,7 @@ class Snapshot:
         s = cls.__new__(cls)
         for name in cls._WORLD_ARRAYS:
             setattr(s, name, np.asarray(getattr(w, name)))
-        s.pointer, s.step, s.done = int(w.pointer), int(w.step), bool(w.done)
+        s.pointer, s.step = int(w.pointer), int(w.step)
         s.visible = np.asarray(to_numpy(state.obs.visible), bool)
         s.main_action, s.main_success = int(info["main_action"]), bool(info["main_success"])
         s.helper_success = bool(info["helper_success"])
