@@ -553,6 +553,67 @@ def c_intentional(kitchen: int, procs: list[int], seconds: float) -> list[dict]:
 # ----------------------------------------------------------------------------- main
 
 
+def report(paths: list[str]) -> str:
+    """Markdown tables of saved results (docs/performance.md is made from these)."""
+    lines = []
+    for path in paths:
+        r = json.loads(Path(path).read_text())
+        lines += [f"### {Path(path).name}: {r['machine']}", "", f"`{r['command']}`", ""]
+        for key in ("c_physics", "c_physics_rest", "c_physics_moving"):
+            if key in r:
+                load = key.removeprefix("c_physics_") if key != "c_physics" else r["load"]
+                lines += [f"C MuJoCo (`mujoco.rollout`), load={load}:", "",
+                          "| sleeping | threads | physics steps/s |", "|---|---:|---:|"]  # fmt: skip
+                lines += [f"| {x['sleep']} | {x['threads']} | {x['steps_per_s']:,.0f} |"
+                          for x in r[key]]  # fmt: skip
+                lines.append("")
+        for impl, v in r.get("mjx_physics", {}).items():
+            lines += [f"MJX impl={impl}, load={r['load']}:", ""]
+            if "skipped" in v or "error" in v:
+                lines += [f"not measured: {v.get('skipped') or v.get('error')}", ""]
+            lines += ["| batch | physics steps/s | ms per step | compile s | note |",
+                      "|---:|---:|---:|---:|---|"]  # fmt: skip
+            for x in sorted(v["rows"], key=lambda x: x["batch"]):
+                if "error" in x:
+                    lines.append(f"| {x['batch']} | - | - | - | {x['error'][:160]} |")
+                else:
+                    lines.append(f"| {x['batch']} | {x['steps_per_s']:,.0f} | "
+                                 f"{x['ms_per_step']:.2f} | {x['compile_s']:.0f} | |")  # fmt: skip
+            lines.append("")
+            prof = v.get("profile")
+            if prof and "pieces_ms" in prof:
+                lines += [f"Profile impl={impl}, batch {prof['batch']} (ms per batched call; "
+                          f"whole step {prof.get('whole_step_ms', float('nan')):.2f} ms):", "",
+                          "| piece | ms |", "|---|---:|"]  # fmt: skip
+                lines += [f"| {k} | {t:.2f} |" for k, t in prof["pieces_ms"].items()]
+                extra = {k: prof[k] for k in prof if k not in ("pieces_ms", "batch", "impl")}
+                lines += ["", f"sizes: `{json.dumps(extra)}`", ""]
+        for key in ("c_intentional",):
+            if key in r:
+                lines += ["PhysicsEnv (C backend), random valid helper:", "",
+                          "| processes | intentional steps/s |", "|---:|---:|"]  # fmt: skip
+                lines += [f"| {x['processes']} | {x['steps_per_s']:,.1f} |" if "error" not in x
+                          else f"| - | {x['error'][:160]} |" for x in r[key]]  # fmt: skip
+                lines.append("")
+        for impl, v in r.get("mjx_intentional", {}).items():
+            lines += [f"MjxBatch impl={impl}, random valid helper:", ""]
+            if "skipped" in v or "error" in v:
+                lines += [f"not measured: {v.get('skipped') or v.get('error')}", ""]
+                continue
+            lines += ["| batch | intentional steps/s | substeps/step | first step s (compile) |",
+                      "|---:|---:|---:|---:|"]  # fmt: skip
+            for x in sorted(v["rows"], key=lambda x: x["batch"]):
+                if "error" in x:
+                    lines.append(f"| {x['batch']} | {x['error'][:160]} | | |")
+                else:
+                    lines.append(f"| {x['batch']} | {x['steps_per_s']:,.1f} | "
+                                 f"{x['substeps_per_step']:.0f} | {x['first_step_s']:.0f} |")  # fmt: skip
+            lines.append("")
+        lines += [f"value {r['value']:,} {r['unit']}, baseline {r['baseline']}, ratio "
+                  f"{r['ratio']}", ""]  # fmt: skip
+    return "\n".join(lines)
+
+
 def parse_ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x.strip()]
 
@@ -581,7 +642,11 @@ def main() -> None:
     p.add_argument("--export-n", type=int, default=16)
     p.add_argument("--budget-s", type=float, default=540.0,
                    help="skip measurements not started within this many seconds (device limit)")  # fmt: skip
+    p.add_argument("--report", nargs="+", metavar="JSON", help="print tables of saved results")
     a = p.parse_args()
+    if a.report:
+        print(report(a.report))
+        return
     global DEADLINE
     DEADLINE = time.perf_counter() + a.budget_s
     signal.signal(signal.SIGTERM, _stop)  # `timeout` on the device: keep what was measured
