@@ -475,6 +475,7 @@ class EpisodeRecorder:
         self.n_goals = int(episode.n_goals)
         self.goals = np.asarray(episode.goals[: self.n_goals])
         self.necessary = np.asarray(episode.necessary[: self.n_goals], bool)
+        self.necessary_list = self.necessary.tolist()
         self.goal_names = episode.goal_strings(kitchen)
         mentioned = {int(x) for x in self.goals[:, 1:].ravel() if 0 <= x < F}
         self.lane_fixtures = {f for f in self.static.state_fixtures if f in mentioned}
@@ -671,7 +672,11 @@ class EpisodeRecorder:
         rr, st = self.rr, self.static
         self._frames.append((k, s, moves or ()))
         # Doors and switches, re-sent together when either changes (one chunk).
-        if prev is None or np.any(prev.is_open != s.is_open) or np.any(prev.is_on != s.is_on):
+        if (
+            prev is None
+            or prev.is_open.tobytes() != s.is_open.tobytes()
+            or prev.is_on.tobytes() != s.is_on.tobytes()
+        ):
             if st.doors:
                 poses = [st.door_poses[f][bool(s.is_open[f])] for f in st.doors]
                 self._row(bp.FIXTURES, rr.Boxes3D, batched=True).add(
@@ -693,7 +698,7 @@ class EpisodeRecorder:
                     self._fixture_lanes(0, f, self.initial)
             for f in self.lane_fixtures:
                 self._fixture_lanes(k, f, s)
-        if prev is not None:
+        if prev is not None and prev.is_cooked.tobytes() != s.is_cooked.tobytes():
             for i in np.flatnonzero(s.is_cooked & ~prev.is_cooked):
                 self._text(k, f"{self.names[i]} is cooked")
 
@@ -761,44 +766,48 @@ class EpisodeRecorder:
             self._lane(k, f"fixtures/{name}/power", "on" if s.is_on[f] else "off")
 
     def _goals(self, k: int, prev: Snapshot | None, s: Snapshot) -> None:
-        p_old = 0 if prev is None else int(prev.pointer)
-        p_new = int(s.pointer)
+        # Plain lists: a handful of goals, where Python beats numpy's per-call overhead.
+        p_old = 0 if prev is None else prev.pointer
+        p_new = s.pointer
+        credit, paid = s.credit.tolist(), s.paid.tolist()
+        old_credit = None if prev is None else prev.credit.tolist()
+        old_paid = None if prev is None else prev.paid.tolist()
+        necessary = self.necessary_list
         if p_new < p_old:
             self._text(
                 k, f"fall back to goal {p_new} {self.goal_names[p_new]}: a kept condition broke",
                 "WARN",
             )  # fmt: skip
         changed = prev is None or p_old != p_new
-        for j in range(min(p_new, self.n_goals)):
-            if prev is not None and j < p_old and prev.credit[j] == s.credit[j]:
+        achieved = min(p_new, self.n_goals)
+        for j in range(achieved):
+            if old_credit is not None and j < p_old and old_credit[j] == credit[j]:
                 continue  # passed before, credit unchanged
             changed = True
-            who = CREDIT_NAMES.get(int(s.credit[j]), "?")
-            nec = "necessary" if self.necessary[j] else "not necessary"
+            who = CREDIT_NAMES.get(credit[j], "?")
+            nec = "necessary" if necessary[j] else "not necessary"
             text = f"goal {j} {self.goal_names[j]} achieved, credited to {who} ({nec})"
-            if bool(s.paid[j]) and (prev is None or not bool(prev.paid[j])):
-                r = config.REWARD_GOAL + config.REWARD_UNNECESSARY * (not self.necessary[j])
+            if paid[j] and (old_paid is None or not old_paid[j]):
+                r = config.REWARD_GOAL + config.REWARD_UNNECESSARY * (not necessary[j])
                 text += f" · helper reward {r:+g} (at lambda_e = 1)"
-            level = "WARN" if who == "helper" and not self.necessary[j] else "INFO"
+            level = "WARN" if who == "helper" and not necessary[j] else "INFO"
             self._text(k, text, level, AGENT_COLORS.get(who))
         self._lane(k, "goal/true", self.goal_names[p_new] if p_new < self.n_goals else "(done)")
         if changed:
             rows = ["| # | goal | necessary | status |", "|---|---|---|---|"]
             for j, name in enumerate(self.goal_names):
-                who = CREDIT_NAMES.get(int(s.credit[j]), "?")
+                who = CREDIT_NAMES.get(credit[j], "?")
                 status = f"done by {who}" if j < p_new else ("**current**" if j == p_new else "")
-                rows.append(f"| {j} | {name} | {'yes' if self.necessary[j] else ''} | {status} |")
-            head = f"**{min(p_new, self.n_goals)} of {self.n_goals} goals achieved** (step {k})\n\n"
+                rows.append(f"| {j} | {name} | {'yes' if necessary[j] else ''} | {status} |")
+            head = f"**{achieved} of {self.n_goals} goals achieved** (step {k})\n\n"
             self._row(bp.GOALS_DOC, self.rr.TextDocument).add(
                 k, text=head + "\n".join(rows), media_type="text/markdown"
             )
-        achieved = min(p_new, self.n_goals)
-        credit = s.credit[:achieved]
-        by_helper = credit == T.HELPER
+        by_helper = [credit[j] == T.HELPER for j in range(achieved)]
         values = [
-            s.reward if prev is not None else 0.0, self.total_reward, achieved,
-            int(by_helper.sum()), int((by_helper & self.necessary[:achieved]).sum()),
-            int((credit == T.MAIN).sum()), self.helper_failures,
+            s.reward if prev is not None else 0.0, self.total_reward, achieved, sum(by_helper),
+            sum(h and necessary[j] for j, h in enumerate(by_helper)),
+            sum(credit[j] == T.MAIN for j in range(achieved)), self.helper_failures,
         ]  # fmt: skip
         self._row(bp.METRICS, self.rr.Scalars, batched=True).add(
             k, scalars=np.asarray(values, np.float64)
