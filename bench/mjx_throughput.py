@@ -642,6 +642,8 @@ def main() -> None:
     p.add_argument("--export-n", type=int, default=16)
     p.add_argument("--budget-s", type=float, default=540.0,
                    help="skip measurements not started within this many seconds (device limit)")  # fmt: skip
+    p.add_argument("--physics-budget-s", type=float, default=float("inf"),
+                   help="no MJX physics measurement starts after this many seconds")  # fmt: skip
     p.add_argument("--report", nargs="+", metavar="JSON", help="print tables of saved results")
     a = p.parse_args()
     if a.report:
@@ -704,6 +706,7 @@ def main() -> None:
             model, load_states(a.kitchen, other), threads, a.c_nstep, a.c_target_s, a.repeats
         )
     if "physics" in parts:
+        end, DEADLINE = DEADLINE, min(DEADLINE, T0 + a.physics_budget_s)
         result["mjx_physics"] = {}
         for impl in impls:
             log(f"MJX impl={impl}:")
@@ -718,6 +721,7 @@ def main() -> None:
                 sizes,
                 a.profile_batch if "profile" in parts else -1,
             )
+        DEADLINE = end
     int_one = None
     if "intentional" in parts:
         log("Intentional steps:")
