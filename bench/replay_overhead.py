@@ -1,14 +1,17 @@
 """Cost of recording every episode with rerun (`--record DIR --record-episodes all`) on the kernel.
 
     python bench/replay_overhead.py [--agent oracle_necessary] [--seeds 3] [--episodes N]
-                                    [--repeats 3] [--backend kernel] [--dir D]
+                                    [--repeats 5] [--backend kernel] [--dir D]
 
 Runs `benchmark.runner.evaluate` on the protocol's episodes (the 420 of `--seeds 3`, or the first
 `--episodes` of them in manifest order) on the kernel backend (the one the issue names; `benchmark
 run`'s default is the physics backend) with and without recording, alternating the two `--repeats`
 times in the same process after one warm-up of each (JAX compilation, kitchen geometry), and
-reports the ratio of the best (minimum) times: recorded / plain (the issue asks for at most 1.5);
-the medians and their ratio are reported too. Each timed `evaluate` is
+reports the ratio of the best (minimum) times: recorded / plain (the issue asks for at most 1.5).
+On a shared machine the minima of the two kinds of run can come from different moments of the
+other jobs' load, so the median of the paired ratios (each repeat's recorded run over the plain
+run just before it) is reported too (`paired_median_ratio`, `paired_median_cpu_ratio`), as are
+the ratio of the medians. Each timed `evaluate` is
 a whole run as `benchmark run` does it: the manifest check, building the environment, the episodes,
 and `episodes.jsonl` appended and fsynced per episode; the recorded run also writes one .rrd per
 episode (their mean size is reported), all into a temporary directory under `--dir` (default: the
@@ -38,7 +41,7 @@ def main() -> None:
     ap.add_argument("--agent", default="oracle_necessary")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=0, help="the first N episodes (0 = all)")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--backend", default="kernel")
     ap.add_argument("--dir", default=None, help="where the runs write (a temporary directory)")
     args = ap.parse_args()
@@ -103,7 +106,9 @@ def main() -> None:
         f"{n} episodes of {args.agent} ({args.backend}): plain {base:.2f} s "
         f"({1e3 * base / n:.1f} ms/episode), recorded {value:.2f} s ({1e3 * value / n:.1f} "
         f"ms/episode), ratio {value / base:.3f} wall, "
-        f"{min(recorded_cpu) / min(plain_cpu):.3f} CPU; {sizes[-1] / n / 1024:.0f} KiB per .rrd"
+        f"{min(recorded_cpu) / min(plain_cpu):.3f} CPU (paired median "
+        f"{statistics.median(r / p for r, p in zip(recorded, plain, strict=True)):.3f} wall); "
+        f"{sizes[-1] / n / 1024:.0f} KiB per .rrd"
     )
     emit(
         f"replay_overhead_{args.agent}",
@@ -115,7 +120,8 @@ def main() -> None:
         backend=args.backend,
         episodes=n,
         repeats=args.repeats,
-        statistic="minimum over the repeats (value, baseline, ratio, cpu_ratio); medians too",
+        statistic="minimum over the repeats (value, baseline, ratio, cpu_ratio); medians and "
+        "the median of paired ratios too",
         plain_s=plain,
         recorded_s=recorded,
         kib_per_episode=round(sizes[-1] / n / 1024, 1),
@@ -124,6 +130,10 @@ def main() -> None:
         recorded_cpu_s=recorded_cpu,
         cpu_ratio=min(recorded_cpu) / min(plain_cpu),
         median_ratio=statistics.median(recorded) / statistics.median(plain),
+        paired_median_ratio=statistics.median(r / p for r, p in zip(recorded, plain, strict=True)),
+        paired_median_cpu_ratio=statistics.median(
+            r / p for r, p in zip(recorded_cpu, plain_cpu, strict=True)
+        ),
         median_cpu_ratio=statistics.median(recorded_cpu) / statistics.median(plain_cpu),
         ms_per_episode_plain=round(1e3 * base / n, 2),
         ms_per_episode_recorded=round(1e3 * value / n, 2),

@@ -63,6 +63,7 @@ CREDIT_NAMES = {T.NOBODY: "nobody", T.MAIN: "main", T.HELPER: "helper"}
 HAND_REACH = 0.25  # carried objects are drawn this far in front of the carrier (m)
 FLUSH_EVERY = 10  # steps between writes of the file
 BLUEPRINT_FILE = "smart-help-bench.rbl"  # the layout, once per directory
+PROPERTY_RESULT = ("success", "length", "reward", "goals_achieved", "helper_goals")
 BODY_RADIUS, BODY_LENGTH = 0.16, 1.1  # agent capsules (m)
 METRIC_NAMES = (
     "step reward", "return", "goals achieved", "goals by helper", "goals by helper (necessary)",
@@ -97,16 +98,22 @@ def open_recorder(
     from benchmark.runner import RunError
 
     out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise RunError(f"--record {out}: cannot create the directory ({e.strerror or e})") from None
-    if not (out / BLUEPRINT_FILE).exists():
+    if str(out) not in _PREPARED:  # once per directory and process
         try:
-            write_blueprint_file(out / BLUEPRINT_FILE)
-        except Exception as e:  # the layout is a convenience: never fail the run for it
-            print(f"warning: could not write {out / BLUEPRINT_FILE}: {e}", file=sys.stderr)
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            msg = f"--record {out}: cannot create the directory ({e.strerror or e})"
+            raise RunError(msg) from None
+        if not (out / BLUEPRINT_FILE).exists():
+            try:
+                write_blueprint_file(out / BLUEPRINT_FILE)
+            except Exception as e:  # the layout is a convenience: never fail the run for it
+                print(f"warning: could not write {out / BLUEPRINT_FILE}: {e}", file=sys.stderr)
+        _PREPARED.add(str(out))
     return EpisodeRecorder(out / episode_filename(entry), entry, episode, kitchen, agent_spec)
+
+
+_PREPARED: set[str] = set()
 
 
 def write_blueprint_file(path: str | Path) -> Path:
@@ -575,9 +582,15 @@ class EpisodeRecorder:
         self._since_flush = 0
         tmp = self.path.with_name(f".{self.path.name}.tmp")
         # Straight from the chunks (a ChunkStore would first index and compact them).
-        LazyChunkStream.from_iter(self.chunks).write_rrd(
-            tmp, application_id=APP_ID, recording_id=self.recording_id
-        )
+        stream = LazyChunkStream.from_iter(self.chunks)
+        try:
+            stream.write_rrd(tmp, application_id=APP_ID, recording_id=self.recording_id)
+        except Exception:
+            if self.path.parent.is_dir():
+                raise
+            self.path.parent.mkdir(parents=True, exist_ok=True)  # removed since the run began
+            stream = LazyChunkStream.from_iter(self.chunks)
+            stream.write_rrd(tmp, application_id=APP_ID, recording_id=self.recording_id)
         os.replace(tmp, self.path)
 
     # --------------------------------------------------------------- static content
@@ -914,7 +927,9 @@ class EpisodeRecorder:
             self._text(last, "result: " + ", ".join(f"{k} {v}" for k, v in shown.items()))
             if "beliefs" in record:
                 self._text(last, f"beliefs at the end: {record['beliefs']}", "DEBUG")
-            values = {k: ("" if v is None else v) for k, v in summary.items()}
+            # The property holds the headline result (the log's last line has all of it): each
+            # property column costs about as much to write as a whole step's objects.
+            values = {k: v for k, v in summary.items() if k in PROPERTY_RESULT and v is not None}
             self._extra.append(self._property(values, error=record.get("error") or ""))
         else:
             self._extra.append(self._property({}))
