@@ -5,9 +5,11 @@
     |  3D kitchen (`world`)        | doors and switches, true   |
     |                              | vs believed goal           |
     |                              +----------------------------+
-    |                              | plots: metrics | beliefs   |
+    |                              | plots: metrics | beliefs | |
+    |                              | capability                 |
     +------------------------------+----------------------------+
-    | action & goal log (`log`)    | goal list | episode        |
+    | action & goal log (`log`)    | goal list | beliefs text | |
+    |                              | episode                    |
     +------------------------------+----------------------------+
     | time panel (timeline `step`)                              |
     +-----------------------------------------------------------+

@@ -5,14 +5,16 @@
 the runner calls.
 
 Writing. The recording is held as rerun chunks (`rerun.chunk.Chunk`, built column-wise with the
-same column API as `rr.send_columns`) and written with `ChunkStore.write_rrd` to a temporary file
-that atomically replaces the episode's `.rrd`, every `flush_every` steps (default 10) and at
-`close`. So the file on disk is always a complete recording, footer included (`rerun rrd verify`
-passes), of everything up to the last write: a crash loses at most the last `flush_every` steps of
-the episode in progress. Rows are buffered per entity and become one chunk per entity and write:
-rerun's per-call and per-chunk costs, and file-system operations, not the data, dominate next to
-the kernel's millisecond steps (a streaming `rr.save` file sink cost several times more per episode
-in thread hand-offs and writes on a busy machine). The layout (blueprint) is written once per
+same column API as `rr.send_columns`, the Arrow arrays built directly: `ArrowSpec`) and written
+with `LazyChunkStream.write_rrd` to a temporary file that atomically replaces the episode's
+`.rrd`, every `flush_every` steps (default 10) and at `close`. So the file on disk is always a
+complete recording, footer included (`rerun rrd verify` passes), of everything up to the last
+write: a crash loses at most the last `flush_every` steps of the episode in progress. Rows are
+buffered per entity and become one chunk per entity and write; objects, agents and sight lines
+are placed for all buffered steps at once. Rerun's per-call, per-chunk and per-column costs, not
+the data, dominate next to the kernel's millisecond steps (a streaming `rr.save` file sink cost
+several times more per episode in thread hand-offs and writes on a busy machine; docs/replay.md
+"Cost" has the numbers). The layout (blueprint) is written once per
 directory as `smart-help-bench.rbl`, which `benchmark replay` opens with the recordings.
 
 What is logged (entity paths in `benchmark.replay.blueprint`):
