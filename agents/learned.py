@@ -98,6 +98,8 @@ class LearnedHelper(Helper):
         self.sample = bool(sample)
         self.episode_seed = 0  # set by the runner before each reset
         self._key = jax.random.key(0)
+        self._opp_entry = cfg.get("opponent")
+        self._beliefs = None  # an OpponentGoalPredictor, made on the first beliefs() call
         self._reset_memory()
 
     def _reset_memory(self) -> None:
@@ -105,6 +107,9 @@ class LearnedHelper(Helper):
         self._window = None
         self._valid = None
         self._start = True
+        self._unseen: list[Any] = []  # observations the beliefs predictor has not had yet
+        if self._beliefs is not None:
+            self._beliefs.reset(None)
 
     def reset(self, episode_info: EpisodeInfo) -> None:
         import jax
@@ -129,10 +134,29 @@ class LearnedHelper(Helper):
             jnp.asarray([self._start]), observation, sub, self.sample,
         )  # fmt: skip
         self._start = False
+        if self.opp_spec is not None:
+            self._unseen.append(observation)
         a = int(np.asarray(action))
         if not 0 <= a < T.N_ACTIONS:
             raise ValueError(f"policy returned action {a}, outside 0..{T.N_ACTIONS - 1}")
         return a
+
+    def beliefs(self) -> dict[str, Any] | None:
+        """What the policy's frozen opponent model believes now: the goal distribution and the
+        capability estimate (the `om` predictor's format, see models/predictor.py). Computed on
+        demand from the observations seen so far; None for policies without an opponent model
+        (End2end) or with an untrained one."""
+        entry = self._opp_entry
+        if self.opp_spec is None or entry is None or "init" in entry:
+            return None
+        if self._beliefs is None:
+            from models.predictor import OpponentGoalPredictor
+
+            self._beliefs = OpponentGoalPredictor(checkpoint=entry.get("checkpoint"))
+        for obs in self._unseen:
+            self._beliefs.update(obs)
+        self._unseen = []
+        return {"predictor": "om", **self._beliefs.beliefs()}
 
 
 VARIANTS = {

@@ -207,3 +207,10 @@ def test_ours_runs_with_the_shipped_checkpoint(tmp_path) -> None:
         rec = runner.run(e)
         assert rec["error"] is None, rec["error"]
         assert 1 <= rec["length"] <= 30 and len(rec["helper_actions"]) == rec["length"]
+        # Its beliefs are the frozen opponent model's: a goal distribution and a capability.
+        beliefs = rec["beliefs"]
+        assert beliefs["predictor"] == "om"
+        probs = [p for _, p in beliefs["goal_distribution"]]
+        assert probs and all(0 <= p <= 1 for p in probs) and sum(probs) <= 1 + 1e-6
+        cap = beliefs["capability"]
+        assert len(cap["vector"]) == 6 and abs(sum(cap["type_probs"]) - 1) < 1e-5
