@@ -39,12 +39,10 @@ BACKEND_CLASSES: dict[str, tuple[str, str]] = {
     "kernel": ("benchmark.world.env", "SmartHelpEnv"),
     "physics": ("benchmark.physics.env", "PhysicsEnv"),
     "mjx": ("benchmark.mjx.env", "MjxEnv"),
-    "mjx_warp": ("benchmark.mjx.env", "MjxWarpEnv"),
 }
 # Modules a backend needs beyond its own (it is offered only where they are installed).
 BACKEND_REQUIRES: dict[str, tuple[str, ...]] = {
     "mjx": ("mujoco.mjx",),
-    "mjx_warp": ("mujoco.mjx", "mujoco_warp", "warp"),
 }
 DEFAULT_BACKEND = "physics"  # the ground truth for official scores (SPEC 1); kernel = fast model
 

@@ -165,6 +165,8 @@ def test_mjx_env_errors(mjx_env):
 
     with pytest.raises(ValueError, match="implementation"):
         MjxEnv([KITCHEN], impl="cuda")
+    with pytest.raises(ValueError, match="impl='jax' only"):
+        MjxEnv([KITCHEN], impl="warp")
     state = mjx_env.reset(jax.random.key(0), mjx_env.episode(_episodes()[0]))
     with pytest.raises(ValueError):
         mjx_env.step(state, T.N_ACTIONS + 5)

@@ -50,7 +50,7 @@ from benchmark.world.observe import Observation, observe
 from benchmark.world.state import EpisodeArrays, State, World
 
 F, N, G = cat.MAX_FIXTURES, cat.N_SLOTS, config.MAX_GOALS
-IMPLS = ("jax", "warp")
+IMPLS = ("jax",)  # MuJoCo Warp: raw physics steps only, see KitchenModel
 _KEEP_STATES = 64  # recent states whose physics MjxEnv keeps on device
 _STATE_FIELDS = (
     "time",
@@ -78,12 +78,25 @@ class BatchState:
     physics: Physics
 
 
+def check_impl(impl: str) -> None:
+    if impl == "warp":
+        # MJX's Warp path needs a zero Data sized for the whole batch (naconmax) and batches only
+        # the Model fields named in put_model(batch_sizes=...); the planner's per-episode model
+        # fields and masked loop are written for impl="jax". bench/mjx_throughput.py measures raw
+        # physics steps on Warp.
+        raise ValueError(
+            "the MJX backend's planner runs on impl='jax' only; MuJoCo Warp is measured for raw "
+            "physics steps in bench/mjx_throughput.py (docs/performance.md)"
+        )
+    if impl not in IMPLS:
+        raise ValueError(f"unknown MJX implementation {impl!r}; choose one of {IMPLS}")
+
+
 class KitchenModel:
     """One kitchen on device: the shared `mjx.Model`, its indices and a zero `mjx.Data`."""
 
     def __init__(self, kitchen_id: int, impl: str = "jax"):
-        if impl not in IMPLS:
-            raise ValueError(f"unknown MJX implementation {impl!r}; choose one of {IMPLS}")
+        check_impl(impl)
         model, index = load_scene(kitchen_id)
         self.kitchen_id, self.impl = int(kitchen_id), impl
         self.model, self.scene_index = model, index
@@ -298,8 +311,7 @@ class MjxEnv:
         self.config = config.env_config(env_config, **config_overrides)
         if self.config.auto_reset:
             raise ValueError("the MJX backend does not auto-reset; call reset() per episode")
-        if impl not in IMPLS:
-            raise ValueError(f"unknown MJX implementation {impl!r}; choose one of {IMPLS}")
+        check_impl(impl)
         self.impl = impl
         self.kitchens = [k if isinstance(k, Kitchen) else load_kitchen(k) for k in kitchens]
         self.bank = build_bank(self.kitchens)
@@ -358,10 +370,3 @@ class MjxEnv:
         info = {k: v for k, v in state.info.items() if k != "physics_token"}
         new, ph = step(state.replace(info=info), ph, jnp.asarray(action, jnp.int32))
         return self._keep(new, ph)
-
-
-class MjxWarpEnv(MjxEnv):
-    """`MjxEnv` on MuJoCo Warp (`impl="warp"`; needs an NVIDIA GPU and the `warp` extra)."""
-
-    def __init__(self, kitchens=tuple(range(30)), env_config=None, **config_overrides):
-        super().__init__(kitchens, env_config, impl="warp", **config_overrides)
