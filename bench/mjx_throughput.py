@@ -314,7 +314,6 @@ def mjx_physics(model, st, impl, batches, chunk, target_s, repeats, sizes, profi
             d = jax.block_until_ready(compiled(mx, d))
             row["finite"] = bool(np.isfinite(np.asarray(d.qpos)).all())
             if impl == "jax":
-                row["solver_niter_max"] = int(np.asarray(d._impl.solver_niter).max())
                 row["ncon_max"] = int(np.asarray((d._impl.contact.dist < 0).sum(-1)).max())
             log(f"  MJX impl={impl} batch={batch:6d}: {row['steps_per_s']:12.0f} physics steps/s "
                 f"(compile {row['compile_s']:.1f} s)")  # fmt: skip
@@ -336,7 +335,12 @@ def mjx_physics(model, st, impl, batches, chunk, target_s, repeats, sizes, profi
 
 def mjx_profile(mx, d, impl: str, chunk: int, repeats: int, target_s: float) -> dict:
     """Time the pieces of a step (same batch, same data: the state after a chunk of steps) and
-    report the static sizes that bound it."""
+    report the static sizes that bound it. Each piece is its own jitted call, run back to back on
+    the same input: inside one loop XLA would hoist a piece whose inputs pass through unchanged.
+    Unchanged fields of the output are the input buffers (JAX forwards them), so no copy is
+    timed. MJX's JAX solver does not report its iteration count; it is estimated from the solver
+    run with the model's cap and with 1 and 2 iterations (a `while_loop` under `vmap` runs until
+    the slowest episode of the batch is done)."""
     import jax
     from mujoco import mjx
 
@@ -356,20 +360,29 @@ def mjx_profile(mx, d, impl: str, chunk: int, repeats: int, target_s: float) -> 
             d = mjx.fwd_actuation(m, d)
             return mjx.fwd_acceleration(m, d)
 
+        def solver_iters(n):
+            def f(m, d):
+                return solver.solve(m.replace(opt=m.opt.replace(iterations=n)), d)
+
+            return f
+
         pieces = {
             "smooth (kinematics..factor_m)": smooth_part,
             "collision": cd.collision,
             "make_constraint": constraint.make_constraint,
             "velocity+actuation+acceleration": velocity_part,
             "solver": solver.solve,
+            "solver, 1 iteration": solver_iters(1),
+            "solver, 2 iterations": solver_iters(2),
         }
         impl_d = d._impl
         out = {
             "contact_slots": int(impl_d.contact.dist.shape[-1]),
             "contacts_active_max": int(np.asarray((impl_d.contact.dist < 0).sum(-1)).max()),
+            "contacts_active_mean": float(np.asarray((impl_d.contact.dist < 0).sum(-1)).mean()),
             "constraint_rows": int(impl_d.efc_J.shape[-2]),
-            "solver_niter_max": int(np.asarray(impl_d.solver_niter).max()),
-            "solver_niter_mean": float(np.asarray(impl_d.solver_niter).mean()),
+            "solver_iterations_cap": int(mx.opt.iterations),
+            "ls_iterations_cap": int(mx.opt.ls_iterations),
         }
     else:
         from mujoco.mjx.warp import collision_driver as wc
@@ -383,18 +396,20 @@ def mjx_profile(mx, d, impl: str, chunk: int, repeats: int, target_s: float) -> 
         if over_budget():
             out.setdefault("not_run", []).append(name)
             continue
-        vf = jax.vmap(fn, in_axes=(None, 0))
-
-        def rep(m, d, vf=vf):  # the piece's output feeds the next call: nothing to hoist
-            return jax.lax.scan(lambda c, _: (vf(m, c), None), d, None, length=chunk)[0]
-
         t0 = time.perf_counter()
-        compiled = jax.jit(rep).lower(mx, d).compile()
+        compiled = jax.jit(jax.vmap(fn, in_axes=(None, 0))).lower(mx, d).compile()
         compile_s = time.perf_counter() - t0
         t, calls = time_chunks(compiled, (mx, d), calls_for(target_s, 500), repeats)
-        out["pieces_ms"][name] = 1e3 * t / (calls * chunk)
+        out["pieces_ms"][name] = 1e3 * t / calls
         log(f"  profile impl={impl} batch={out['batch']} {name:34s} "
             f"{out['pieces_ms'][name]:9.3f} ms per batched call (compile {compile_s:.1f} s)")  # fmt: skip
+    pm = out["pieces_ms"]
+    if {"solver", "solver, 1 iteration", "solver, 2 iterations"} <= set(pm):
+        per_iter = max(pm["solver, 2 iterations"] - pm["solver, 1 iteration"], 1e-9)
+        out["solver_ms_per_iteration"] = per_iter
+        out["solver_iterations_estimate"] = (
+            1 + (pm["solver"] - pm["solver, 1 iteration"]) / per_iter
+        )
     return out
 
 
