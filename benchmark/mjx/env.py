@@ -295,7 +295,7 @@ class MjxBatch:
         return self._step(bs, jnp.asarray(actions, jnp.int32))
 
 
-class MjxEnv:
+class MjxEnv(kenv.KitchenSet):
     """The MJX backend with the kernel's interface (one episode at a time), for the runner and
     the leaderboard; kitchens are put on device lazily, one model per kitchen."""
 
@@ -306,28 +306,15 @@ class MjxEnv:
         impl: str = "jax",
         **config_overrides,
     ):
-        from benchmark.kitchens import load_kitchen
-
         self.config = config.env_config(env_config, **config_overrides)
         if self.config.auto_reset:
             raise ValueError("the MJX backend does not auto-reset; call reset() per episode")
         check_impl(impl)
         self.impl = impl
-        self.kitchens = [k if isinstance(k, Kitchen) else load_kitchen(k) for k in kitchens]
-        self.bank = build_bank(self.kitchens)
+        super().__init__(kitchens)
         self._models: dict[int, tuple[KitchenModel, object, object]] = {}
         self._physics: collections.OrderedDict[int, Physics] = collections.OrderedDict()
         self._token = 0
-
-    def kitchen(self, kitchen_id: int) -> Kitchen:
-        return self.kitchens[self.bank.row_of(kitchen_id)]
-
-    def episode(self, episodes: Episode | Sequence[Episode]) -> EpisodeArrays:
-        return kenv.episode_arrays(self.bank, episodes)
-
-    @property
-    def n_actions(self) -> int:
-        return T.N_ACTIONS
 
     def _model(self, kitchen_id: int):
         kid = int(kitchen_id)

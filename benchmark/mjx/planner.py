@@ -56,12 +56,8 @@ _BUDGET = np.array(
      P.SETTLE_STEPS - P.SETTLE_MIN_STEPS, P.PUSH_STEPS, P.DRAWER_PUSH_STEPS, P.PUSH_SETTLE_STEPS],
     np.int32,
 )  # fmt: skip
-_MASS = np.array([cat.MASS_KG.get(n, 0.0) for n in cat.TYPE_NAMES], np.float32)
-_OBJ_OFF = np.zeros((cat.N_TYPES, S, 3), np.float32)
-_OBJ_NSPOT = np.zeros(cat.N_TYPES, np.int32)
-for _name, _offs in cat.OBJECT_SPOT_OFFSETS.items():
-    _OBJ_OFF[cat.TYPE_ID[_name], : len(_offs)] = _offs
-    _OBJ_NSPOT[cat.TYPE_ID[_name]] = len(_offs)
+# The kernel's catalogue tables (masses, object receptacles' spot offsets and counts).
+_MASS, _OBJ_OFF, _OBJ_NSPOT = rules._MASS, rules._OBJ_SPOT_OFF, rules._OBJ_N_SPOTS
 
 
 @struct.dataclass
@@ -159,7 +155,7 @@ def rest_height(em: EpisodeModel, ix: Index, a) -> jnp.ndarray:
 
 
 def _load(ep: EpisodeArrays, carry) -> jnp.ndarray:
-    return jnp.sum(jnp.where(carry, jnp.asarray(_MASS)[ep.entity_type], 0.0))
+    return jnp.sum(jnp.where(carry, _MASS[ep.entity_type], 0.0))
 
 
 def set_hand(d: mjx.Data, ix: Index, ep, a, xyz, carry, when=True) -> mjx.Data:
@@ -220,7 +216,7 @@ def object_spots(d: mjx.Data, ix: Index, ep: EpisodeArrays) -> jnp.ndarray:
     adr = ix.obj_qadr[:, None] + jnp.arange(7)[None, :]
     q = d.qpos[adr]
     R = _quat_mat(q[:, 3:])
-    off = jnp.asarray(_OBJ_OFF)[ep.entity_type]  # [N, S, 3]
+    off = _OBJ_OFF[ep.entity_type]  # [N, S, 3]
     return q[:, None, :3] + jnp.einsum("nij,nsj->nsi", R, off)
 
 
@@ -277,7 +273,7 @@ def read_containment(d: mjx.Data, ix: Index, ep: EpisodeArrays, held, site_xpos)
     owner = jnp.repeat(jnp.arange(N), S)
     k = jnp.tile(jnp.arange(S), N)
     valid = jnp.concatenate(
-        [ix.spot_ok, (jnp.arange(S)[None, :] < jnp.asarray(_OBJ_NSPOT)[ep.entity_type][F:, None])
+        [ix.spot_ok, (jnp.arange(S)[None, :] < _OBJ_NSPOT[ep.entity_type][F:, None])
          & ix.obj_present[F:, None]]
     ).reshape(N * S)  # fmt: skip
     opos = d.qpos[ix.obj_qadr[:, None] + jnp.arange(3)[None, :]]  # [N, 3]
@@ -431,10 +427,7 @@ def plan(
     (world, data, episode model, success, moved object or -1, substeps)."""
     other = 1 - a
     action = jnp.asarray(action, jnp.int32)
-    in_table = (action >= 0) & (action < T.N_ACTIONS)
-    act_ = jnp.where(in_table, action, 0)
-    verb = jnp.where(act_ == 0, T.WAIT, 1 + (act_ - 1) // N)
-    t = jnp.where(act_ == 0, 0, (act_ - 1) % N)
+    in_table, verb, t = rules.decode(action)
     hand = w.held[a]
     loc = rules.TargetView(bank, ep, w, t, hand)
     present = (loc.type != 0) & (verb != T.WAIT)

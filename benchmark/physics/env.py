@@ -40,7 +40,7 @@ from benchmark.physics.scene import KitchenScene, set_capability
 from benchmark.world import env as kenv
 from benchmark.world import rules
 from benchmark.world import types as T
-from benchmark.world.bank import KitchenBank, build_bank
+from benchmark.world.bank import KitchenBank
 from benchmark.world.episodes import Episode
 from benchmark.world.observe import Observation, observe
 from benchmark.world.state import EpisodeArrays, State, World
@@ -94,7 +94,7 @@ def _prepare(ep: EpisodeArrays) -> EpisodeArrays:
     return ep.replace(in_force_at=rules.in_force_table(ep.goals, ep.n_goals))
 
 
-class PhysicsEnv:
+class PhysicsEnv(kenv.KitchenSet):
     """The physics backend over a set of kitchens (scenes are built lazily, one per kitchen)."""
 
     def __init__(
@@ -107,13 +107,7 @@ class PhysicsEnv:
         if self.config.auto_reset:
             raise ValueError("the physics backend does not auto-reset; call reset() per episode")
 
-        def load(k):
-            from benchmark.kitchens import load_kitchen
-
-            return load_kitchen(k)
-
-        self.kitchens = [k if isinstance(k, Kitchen) else load(k) for k in kitchens]
-        self.bank = build_bank(self.kitchens)
+        super().__init__(kitchens)
         self._scenes: dict[int, tuple[KitchenScene, Planner]] = {}
         self._latest: dict[int, int] = {}  # kitchen id -> token of the state physics is at
         self._token = 0
@@ -121,16 +115,6 @@ class PhysicsEnv:
         self._epn: tuple[object, object] = (None, None)  # (episode arrays, their numpy copy)
 
     # ----------------------------------------------------------------- kernel-compatible API
-
-    def kitchen(self, kitchen_id: int) -> Kitchen:
-        return self.kitchens[self.bank.row_of(kitchen_id)]
-
-    def episode(self, episodes: Episode | Sequence[Episode]) -> EpisodeArrays:
-        return kenv.episode_arrays(self.bank, episodes)
-
-    @property
-    def n_actions(self) -> int:
-        return T.N_ACTIONS
 
     def scene(self, kitchen_id: int) -> tuple[KitchenScene, Planner]:
         """The compiled physical scene of a kitchen and its planner (built on first use)."""

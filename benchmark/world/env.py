@@ -197,7 +197,28 @@ def step(bank: KitchenBank, cfg: config.EnvConfig, state: State, action: jax.Arr
     )
 
 
-class SmartHelpEnv:
+class KitchenSet:
+    """The kitchens a backend runs on, with the lookups every backend offers (kernel, physics,
+    MJX): the loaded records, their bank, `kitchen(id)`, `episode(...)`, `n_actions`."""
+
+    def __init__(self, kitchens: Sequence[int | Kitchen]):
+        from benchmark.kitchens import load_kitchen
+
+        self.kitchens = [k if isinstance(k, Kitchen) else load_kitchen(k) for k in kitchens]
+        self.bank = build_bank(self.kitchens)
+
+    def kitchen(self, kitchen_id: int) -> Kitchen:
+        return self.kitchens[self.bank.row_of(kitchen_id)]
+
+    def episode(self, episodes: Episode | Sequence[Episode]) -> EpisodeArrays:
+        return episode_arrays(self.bank, episodes)
+
+    @property
+    def n_actions(self) -> int:
+        return T.N_ACTIONS
+
+
+class SmartHelpEnv(KitchenSet):
     """The kernel environment over a bank of kitchens.
 
     `reset(key, episode)` and `step(state, action)` are pure functions of their arguments and of the
@@ -211,22 +232,9 @@ class SmartHelpEnv:
         **config_overrides,
     ):
         self.config = config.env_config(env_config, **config_overrides)
-
-        def load(k):
-            from benchmark.kitchens import load_kitchen
-
-            return load_kitchen(k)
-
-        self.kitchens = [k if isinstance(k, Kitchen) else load(k) for k in kitchens]
-        self.bank = build_bank(self.kitchens)
+        super().__init__(kitchens)
         self._reset = jax.jit(functools.partial(reset, cfg=self.config))
         self._step = jax.jit(functools.partial(step, cfg=self.config))
-
-    def kitchen(self, kitchen_id: int) -> Kitchen:
-        return self.kitchens[self.bank.row_of(kitchen_id)]
-
-    def episode(self, episodes: Episode | Sequence[Episode]) -> EpisodeArrays:
-        return episode_arrays(self.bank, episodes)
 
     def reset(self, key: jax.Array, episode: EpisodeArrays | Episode) -> State:
         if isinstance(episode, Episode):
@@ -237,10 +245,6 @@ class SmartHelpEnv:
         if isinstance(action, int | np.integer):
             T.decode_action(int(action))  # raises a clear error outside the table
         return self._step(self.bank, state=state, action=jnp.asarray(action, jnp.int32))
-
-    @property
-    def n_actions(self) -> int:
-        return T.N_ACTIONS
 
 
 def _wait_policy(obs) -> jax.Array:

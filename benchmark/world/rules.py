@@ -188,6 +188,14 @@ def _yaw_to(src_xy: jnp.ndarray, dst_xy: jnp.ndarray, default: jnp.ndarray) -> j
     return jnp.where(far, jnp.arctan2(d[1], d[0]), default)
 
 
+def decode(action) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+    """(in table, verb, target slot) of an action index (an out-of-table action decodes as Wait)."""
+    action = jnp.asarray(action, jnp.int32)
+    in_table = (action >= 0) & (action < T.N_ACTIONS)
+    a = jnp.where(in_table, action, 0)
+    return in_table, jnp.where(a == 0, T.WAIT, 1 + (a - 1) // N), jnp.where(a == 0, 0, (a - 1) % N)
+
+
 def apply_action(
     bank: KitchenBank,
     ep: EpisodeArrays,
@@ -204,10 +212,7 @@ def apply_action(
     """
     other = 1 - agent
     action = jnp.asarray(action, jnp.int32)
-    in_table = (action >= 0) & (action < T.N_ACTIONS)
-    a = jnp.where(in_table, action, 0)
-    verb = jnp.where(a == 0, T.WAIT, 1 + (a - 1) // N)
-    t = jnp.where(a == 0, 0, (a - 1) % N)
+    in_table, verb, t = decode(action)
     hand = w.held[agent]
     loc = TargetView(bank, ep, w, t, hand)
     ttype, bits = loc.type, loc.bits
