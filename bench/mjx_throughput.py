@@ -53,6 +53,8 @@ STATE_SPEC_NAME = "mjSTATE_FULLPHYSICS"
 MOVE = np.array([0.35, -0.25, 0.25])  # hand x, y, lift target offsets of the "moving" load (m)
 T0 = time.perf_counter()
 DEADLINE = float("inf")  # perf_counter time after which remaining measurements are skipped
+ENV_RECORDED = ("XLA_PYTHON_CLIENT_MEM_FRACTION", "XLA_PYTHON_CLIENT_PREALLOCATE", "XLA_FLAGS",
+                "JAX_PLATFORMS", "CUDA_VISIBLE_DEVICES")  # fmt: skip
 
 
 def log(msg: str) -> None:
@@ -263,6 +265,24 @@ def _stop(signum, frame) -> None:
     global DEADLINE
     DEADLINE = 0.0
     raise Stopped("stopped by SIGTERM (time limit)")
+
+
+def guarded(into: dict, key: str, fn):
+    """``into[key] = fn()``; an unexpected failure is recorded there instead of losing the run.
+
+    Returns the rows measured (a list, or a dict's ``rows``), empty after a failure.
+    """
+    try:
+        into[key] = fn()
+    except Exception as e:  # noqa: BLE001 - any failure of one part must not lose the others
+        into[key] = {
+            "error": short_error(e),
+            "traceback": traceback.format_exc()[-1500:],
+            "rows": [],
+        }
+        log(f"  {key}: {into[key]['error'][:300]}")
+    value = into[key]
+    return value if isinstance(value, list) else value.get("rows", [])
 
 
 def over_budget() -> bool:
@@ -568,6 +588,11 @@ def c_intentional(kitchen: int, procs: list[int], seconds: float) -> list[dict]:
 # ----------------------------------------------------------------------------- main
 
 
+def _rows(part) -> list[dict]:
+    """A part's rows; a part that failed as a whole (see `guarded`) reads as one error row."""
+    return part if isinstance(part, list) else [{"error": part.get("error", "no rows")}]
+
+
 def report(paths: list[str]) -> str:
     """Markdown tables of saved results (docs/performance.md is made from these)."""
     lines = []
@@ -580,7 +605,8 @@ def report(paths: list[str]) -> str:
                 lines += [f"C MuJoCo (`mujoco.rollout`), load={load}:", "",
                           "| sleeping | threads | physics steps/s |", "|---|---:|---:|"]  # fmt: skip
                 lines += [f"| {x['sleep']} | {x['threads']} | {x['steps_per_s']:,.0f} |"
-                          for x in r[key]]  # fmt: skip
+                          if "error" not in x else f"| - | - | {x['error'][:160]} |"
+                          for x in _rows(r[key])]  # fmt: skip
                 lines.append("")
         for impl, v in r.get("mjx_physics", {}).items():
             lines += [f"MJX impl={impl}, load={r['load']}:", ""]
@@ -588,7 +614,7 @@ def report(paths: list[str]) -> str:
                 lines += [f"not measured: {v.get('skipped') or v.get('error')}", ""]
             lines += ["| batch | physics steps/s | ms per step | compile s | note |",
                       "|---:|---:|---:|---:|---|"]  # fmt: skip
-            for x in sorted(v["rows"], key=lambda x: x["batch"]):
+            for x in sorted(v.get("rows", []), key=lambda x: x["batch"]):
                 if "error" in x:
                     lines.append(f"| {x['batch']} | - | - | - | {x['error'][:160]} |")
                 else:
@@ -608,7 +634,7 @@ def report(paths: list[str]) -> str:
                 lines += ["PhysicsEnv (C backend), random valid helper:", "",
                           "| processes | intentional steps/s |", "|---:|---:|"]  # fmt: skip
                 lines += [f"| {x['processes']} | {x['steps_per_s']:,.1f} |" if "error" not in x
-                          else f"| - | {x['error'][:160]} |" for x in r[key]]  # fmt: skip
+                          else f"| - | {x['error'][:160]} |" for x in _rows(r[key])]  # fmt: skip
                 lines.append("")
         for impl, v in r.get("mjx_intentional", {}).items():
             lines += [f"MjxBatch impl={impl}, random valid helper:", ""]
@@ -700,7 +726,9 @@ def main() -> None:
                               "timestep": model.opt.timestep,
                               "solver_iterations": model.opt.iterations,
                               "ls_iterations": model.opt.ls_iterations},
-                    "versions": {"mujoco": mujoco.__version__, "jax": jax.__version__}}  # fmt: skip
+                    "versions": {"mujoco": mujoco.__version__, "jax": jax.__version__},
+                    # not in the command line, but they change what fits (Warp vs XLA memory)
+                    "env": {k: os.environ[k] for k in ENV_RECORDED if k in os.environ}}  # fmt: skip
     try:
         import warp
 
@@ -711,49 +739,46 @@ def main() -> None:
     if "c" in parts or "physics" in parts:  # the baseline runs whenever physics is measured
         log("C MuJoCo (mujoco.rollout):")
         threads = sorted({1, ncores})
-        result["c_physics"] = c_physics(model, st, threads, a.c_nstep, a.c_target_s, a.repeats)
+        rows = guarded(
+            result,
+            "c_physics",
+            lambda: c_physics(model, st, threads, a.c_nstep, a.c_target_s, a.repeats),
+        )
         c_one = next(
-            r["steps_per_s"] for r in result["c_physics"] if r["sleep"] and r["threads"] == 1
+            (r["steps_per_s"] for r in rows if r.get("sleep") and r.get("threads") == 1), None
         )
         other = "rest" if a.load == "moving" else "moving"
         log(f"C MuJoCo, load={other}:")
-        result["c_physics_" + other] = c_physics(
+        guarded(result, "c_physics_" + other, lambda: c_physics(
             model, load_states(a.kitchen, other), threads, a.c_nstep, a.c_target_s, a.repeats
-        )
+        ))  # fmt: skip
     if "physics" in parts:
         end, DEADLINE = DEADLINE, min(DEADLINE, T0 + a.physics_budget_s)
         result["mjx_physics"] = {}
         for impl in impls:
             log(f"MJX impl={impl}:")
-            result["mjx_physics"][impl] = mjx_physics(
-                model,
-                st,
-                impl,
-                batches,
-                a.chunk,
-                a.target_s,
-                a.repeats,
-                sizes,
+            guarded(result["mjx_physics"], impl, lambda impl=impl: mjx_physics(
+                model, st, impl, batches, a.chunk, a.target_s, a.repeats, sizes,
                 a.profile_batch if "profile" in parts else -1,
-            )
+            ))  # fmt: skip
         DEADLINE = end
     int_one = None
     if "intentional" in parts:
         log("Intentional steps:")
         procs = [ncores if x == "all" else int(x) for x in a.int_procs.split(",")]
-        result["c_intentional"] = c_intentional(a.kitchen, procs, a.int_seconds)
-        int_one = next((r["steps_per_s"] for r in result["c_intentional"]
-                        if r.get("processes") == 1), None)  # fmt: skip
-        result["mjx_intentional"] = {
-            impl: mjx_intentional(
+        rows = guarded(
+            result, "c_intentional", lambda: c_intentional(a.kitchen, procs, a.int_seconds)
+        )
+        int_one = next((r["steps_per_s"] for r in rows if r.get("processes") == 1), None)
+        result["mjx_intentional"] = {}
+        for impl in impls:
+            guarded(result["mjx_intentional"], impl, lambda impl=impl: mjx_intentional(
                 a.kitchen, impl, parse_ints(a.int_batches), a.int_steps, a.repeats
-            )  # fmt: skip
-            for impl in impls
-        }
+            ))  # fmt: skip
     best = max((r.get("steps_per_s", 0.0) for v in result.get("mjx_physics", {}).values()
-                for r in v["rows"]), default=0.0)  # fmt: skip
+                for r in v.get("rows", [])), default=0.0)  # fmt: skip
     best_int = max((r.get("steps_per_s", 0.0) for v in result.get("mjx_intentional", {}).values()
-                    for r in v["rows"]), default=0.0)  # fmt: skip
+                    for r in v.get("rows", [])), default=0.0)  # fmt: skip
     result["intentional_ratio_vs_one_core"] = best_int / int_one if int_one and best_int else None
     result["goals"] = {"physics_steps_per_s": 1e6, "intentional_vs_one_core": 50}
     result["command"] = "python " + " ".join(shlex.quote(x) for x in sys.argv)

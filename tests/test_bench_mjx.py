@@ -64,3 +64,35 @@ def test_quick_run_reports_c_baselines_and_missing_impl(scenes):
     bad = last["mjx_physics"]["nosuch"]
     assert bad["rows"] == [] and "put_model" in bad["error"]
     assert last["sizes"]["max_nefc"] > 0 and last["sizes"]["njmax"] >= 64
+
+
+def test_a_failing_part_is_recorded_and_reported_not_lost(tmp_path):
+    sys.path.insert(0, str(ROOT))
+    from bench.mjx_throughput import guarded, report
+
+    result: dict = {}
+    good = guarded(result, "c_physics", lambda: [{"sleep": True, "threads": 1, "steps_per_s": 5.0}])
+
+    def boom():
+        raise ModuleNotFoundError("No module named 'dm_env'")
+
+    bad = guarded(result, "c_intentional", boom)
+    assert good == result["c_physics"] and bad == []
+    assert "dm_env" in result["c_intentional"]["error"] and result["c_intentional"]["rows"] == []
+    assert "boom" in result["c_intentional"]["traceback"]
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps({**result, "machine": "m", "command": "c", "load": "moving",
+                                "value": 1.0, "unit": "u", "baseline": 5.0, "ratio": 0.2}))  # fmt: skip
+    text = report([str(path)])
+    assert "| True | 1 | 5 |" in text and "No module named 'dm_env'" in text
+
+
+def test_episode_sampling_needs_no_dm_env():
+    """The device has no dm_control/dm_env: sampling the benchmark's episodes must not need them."""
+    code = ("import sys; sys.modules['dm_env'] = None\n"
+            "from benchmark.physics.parity import sample_episodes\n"
+            "print(len(sample_episodes(3, [20])))")  # fmt: skip
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.strip().splitlines()[-1] == "3"

@@ -30,7 +30,6 @@ import jax
 import numpy as np
 
 from benchmark import config
-from benchmark.dmenv import flatten_observation
 from benchmark.world import types as T
 from benchmark.world.episodes import Episode, make_episode
 from benchmark.world.public import EpisodeInfo, HiddenInfo, to_numpy
@@ -102,6 +101,10 @@ class Tally:
 
 
 def _compare(t: Tally, ks, ps, ep_label: str, step: int, main_action: int, helper_action: int):
+    # Imported here: dm_env is only needed to compare, not to sample episodes (bench/mjx_throughput.py
+    # samples them on machines without dm_control).
+    from benchmark.dmenv import flatten_observation
+
     ko = flatten_observation(to_numpy(ks.obs))
     po = flatten_observation(to_numpy(ps.obs))
     agree_all = True
