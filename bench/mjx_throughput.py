@@ -443,8 +443,46 @@ def _random_actions(rng: np.random.Generator, mask: np.ndarray) -> np.ndarray:
     return u.argmax(axis=1).astype(np.int32)
 
 
-def mjx_intentional(kitchen, impl, batches, steps, repeats) -> dict:
-    """Intentional steps/s of `MjxBatch` (bs = b.reset(episodes); bs = b.step(bs, actions))."""
+def _async_run(
+    b, episodes, batch: int, steps: int, ticks: int, every: int, rng
+) -> tuple[float, int, int, int]:
+    """`MjxBatch.advance` with a random valid helper until `batch * steps` intentional steps are
+    done (or every episode has ended). Returns (seconds in advance calls, steps done, their
+    substeps, advance calls); the host's choice of actions is not timed."""
+    import jax
+
+    s = jax.block_until_ready(b.reset_async(episodes))
+    inflight = np.zeros(batch, bool)
+    done = substeps = calls = 0
+    t = 0.0
+    while done < batch * steps:
+        ended = np.asarray(s.state.terminated) | np.asarray(s.state.truncated)
+        go = np.asarray(s.ready) & ~inflight & ~ended
+        if not go.any() and not inflight.any():
+            break  # every episode has ended
+        actions = _random_actions(rng, np.asarray(s.state.obs.action_mask))
+        t0 = time.perf_counter()
+        s = jax.block_until_ready(b.advance(s, actions, go=go, ticks=ticks, every=every))
+        t += time.perf_counter() - t0
+        calls += 1
+        inflight |= go
+        fin = inflight & np.asarray(s.ready)
+        done += int(fin.sum())
+        substeps += int(np.asarray(s.state.info["substeps"])[fin].sum())
+        inflight &= ~fin
+    return t, done, substeps, calls
+
+
+class _NotAsked(Exception):
+    """A measurement the command line did not ask for."""
+
+
+def mjx_intentional(
+    kitchen, impl, batches, steps, repeats, ticks: int = 0, everys=(4,), lockstep: bool = True
+) -> dict:
+    """Intentional steps/s of `MjxBatch`: lockstep (bs = b.reset(episodes); bs = b.step(bs,
+    actions)) and, with `ticks` > 0, asynchronous (`b.advance(s, actions, ticks=ticks,
+    every=every)`) for each of `everys`."""
     import jax
 
     try:
@@ -475,9 +513,11 @@ def mjx_intentional(kitchen, impl, batches, steps, repeats) -> dict:
             out.setdefault("not_run", []).append(batch)
             continue
         row = {"batch": batch, "steps": steps}
+        rng = np.random.default_rng(0)
         try:
-            rng = np.random.default_rng(0)
             episodes = sample_episodes(batch, [kitchen])
+            if not lockstep:
+                raise _NotAsked
             t0 = time.perf_counter()
             bs = jax.block_until_ready(b.reset(episodes))
             row["first_reset_s"] = time.perf_counter() - t0  # compile included
@@ -504,12 +544,40 @@ def mjx_intentional(kitchen, impl, batches, steps, repeats) -> dict:
             log(f"  MjxBatch impl={impl} batch={batch:6d}: {row['steps_per_s']:10.1f} intentional "
                 f"steps/s ({row['substeps_per_step']:.0f} substeps/step, first step "
                 f"{row['first_step_s']:.0f} s)")  # fmt: skip
+        except _NotAsked:
+            row["skipped"] = "lockstep not asked for (--int-modes)"
         except Exception as e:  # noqa: BLE001
             row["error"] = short_error(e)
             log(f"  MjxBatch impl={impl} batch={batch}: {row['error'][:300]}")
             out["rows"].append(row)
             break
         out["rows"].append(row)
+        for every in everys if ticks > 0 else ():
+            if over_budget():
+                break
+            arow = {"batch": batch, "steps": steps, "mode": "async", "ticks": ticks, "every": every}
+            try:
+                t0 = time.perf_counter()
+                s = jax.block_until_ready(b.reset_async(episodes))
+                arow["first_reset_s"] = time.perf_counter() - t0  # compile included
+                t0 = time.perf_counter()
+                acts = _random_actions(rng, np.asarray(s.state.obs.action_mask))
+                jax.block_until_ready(b.advance(s, acts, ticks=ticks, every=every))
+                arow["first_step_s"] = time.perf_counter() - t0  # first advance, compile included
+                runs = [_async_run(b, episodes, batch, steps, ticks, every, rng)
+                        for _ in range(repeats)]  # fmt: skip
+                t, n, sub, calls = sorted(runs, key=lambda r: r[0] / max(r[1], 1))[len(runs) // 2]
+                arow.update(seconds=t, steps_done=n, advance_calls=calls, steps_per_s=n / t,
+                            substeps_per_step=sub / max(n, 1), physics_steps_per_s=sub / t,
+                            vs_lockstep=(n / t) / row["steps_per_s"] if "steps_per_s" in row
+                            else None)  # fmt: skip
+                log(f"  MjxBatch impl={impl} batch={batch:6d} async ticks={ticks} every={every}: "
+                    f"{arow['steps_per_s']:10.1f} intentional steps/s (vs lockstep "
+                    f"{arow['vs_lockstep'] or float('nan'):.2f}x, {calls} advance calls)")  # fmt: skip
+            except Exception as e:  # noqa: BLE001
+                arow["error"] = short_error(e)
+                log(f"  MjxBatch impl={impl} batch={batch} async: {arow['error'][:300]}")
+            out["rows"].append(arow)
     return out
 
 
@@ -641,13 +709,19 @@ def report(paths: list[str]) -> str:
             if "skipped" in v or "error" in v:
                 lines += [f"not measured: {v.get('skipped') or v.get('error')}", ""]
                 continue
-            lines += ["| batch | intentional steps/s | substeps/step | first step s (compile) |",
-                      "|---:|---:|---:|---:|"]  # fmt: skip
-            for x in sorted(v["rows"], key=lambda x: x["batch"]):
-                if "error" in x:
-                    lines.append(f"| {x['batch']} | {x['error'][:160]} | | |")
+            lines += ["| batch | mode | intentional steps/s | vs lockstep | substeps/step | "
+                      "first step s (compile) |", "|---:|---|---:|---:|---:|---:|"]  # fmt: skip
+            for x in sorted(
+                v["rows"], key=lambda x: (x["batch"], x.get("mode", ""), x.get("every", 0))
+            ):
+                mode = ("lockstep" if x.get("mode") != "async"
+                        else f"async, ticks {x['ticks']}, every {x.get('every', 1)}")  # fmt: skip
+                if "error" in x or "skipped" in x:
+                    why = x.get("error") or x["skipped"]
+                    lines.append(f"| {x['batch']} | {mode} | {why[:160]} | | | |")
                 else:
-                    lines.append(f"| {x['batch']} | {x['steps_per_s']:,.1f} | "
+                    rel = f"{x['vs_lockstep']:.2f}x" if x.get("vs_lockstep") else ""
+                    lines.append(f"| {x['batch']} | {mode} | {x['steps_per_s']:,.1f} | {rel} | "
                                  f"{x['substeps_per_step']:.0f} | {x['first_step_s']:.0f} |")  # fmt: skip
             lines.append("")
         lines += [f"value {r['value']:,} {r['unit']}, baseline {r['baseline']}, ratio "
@@ -677,6 +751,13 @@ def main() -> None:
     p.add_argument("--int-steps", type=int, default=10, help="intentional steps per timed run")
     p.add_argument("--int-procs", default="1,all")
     p.add_argument("--int-seconds", type=float, default=20.0)
+    p.add_argument("--int-ticks", type=int, default=16,
+                   help="also measure asynchronous MjxBatch.advance with this many substep "
+                   "iterations per call (0: lockstep only)")  # fmt: skip
+    p.add_argument("--int-modes", default="lockstep,async",
+                   help="which MjxBatch modes to measure: lockstep (step), async (advance)")  # fmt: skip
+    p.add_argument("--int-every", default="4",
+                   help="comma-separated: advance begins/finishes sub-actions every N iterations")  # fmt: skip
     p.add_argument("--tag", default="", help="result file suffix: mjx_throughput_TAG.json")
     p.add_argument("--export-states", action="store_true",
                    help="record the kitchen's reset states (needs the physics backend) and exit")  # fmt: skip
@@ -714,12 +795,15 @@ def main() -> None:
     batches = parse_ints(a.batches)
     ncores = os.cpu_count() or 1
     model, _ = load_scene(a.kitchen)
-    st = load_states(a.kitchen, a.load)
-    sizes = contact_sizes(model, st, nstep=20 if a.quick else 100)
-    sizes["nacon_per_world"] = max(16, 2 * sizes["max_ncon"])
-    sizes["njmax"] = max(64, 2 * sizes["max_nefc"])
+    st, sizes = None, {}
+    if parts & {"physics", "c", "profile"}:  # the intentional part starts from episodes instead
+        st = load_states(a.kitchen, a.load)
+        sizes = contact_sizes(model, st, nstep=20 if a.quick else 100)
+        sizes["nacon_per_world"] = max(16, 2 * sizes["max_ncon"])
+        sizes["njmax"] = max(64, 2 * sizes["max_nefc"])
     log(f"kitchen {a.kitchen}: nq={model.nq} nv={model.nv} ngeom={model.ngeom} "
-        f"states={len(st['qpos'])} load={a.load} sizes={sizes}; {jax.devices()[0].device_kind}")  # fmt: skip
+        f"states={len(st['qpos']) if st else 0} load={a.load} sizes={sizes}; "
+        f"{jax.devices()[0].device_kind}")  # fmt: skip
     result: dict = {"kitchen": a.kitchen, "load": a.load, "sizes": sizes,
                     "model": {"nq": model.nq, "nv": model.nv, "ngeom": model.ngeom,
                               "nbody": model.nbody, "neq": model.neq,
@@ -770,10 +854,15 @@ def main() -> None:
             result, "c_intentional", lambda: c_intentional(a.kitchen, procs, a.int_seconds)
         )
         int_one = next((r["steps_per_s"] for r in rows if r.get("processes") == 1), None)
+        modes = set(a.int_modes.split(","))
+        if not modes <= {"lockstep", "async"}:
+            p.error(f"--int-modes takes lockstep and/or async, got {a.int_modes!r}")
         result["mjx_intentional"] = {}
         for impl in impls:
             guarded(result["mjx_intentional"], impl, lambda impl=impl: mjx_intentional(
-                a.kitchen, impl, parse_ints(a.int_batches), a.int_steps, a.repeats
+                a.kitchen, impl, parse_ints(a.int_batches), a.int_steps, a.repeats,
+                a.int_ticks if "async" in modes else 0, parse_ints(a.int_every),
+                "lockstep" in modes,
             ))  # fmt: skip
     best = max((r.get("steps_per_s", 0.0) for v in result.get("mjx_physics", {}).values()
                 for r in v.get("rows", [])), default=0.0)  # fmt: skip

@@ -192,3 +192,54 @@ def test_batch_matches_single_episodes(mjx_env):
             assert bool(bs.state.info["helper_success"][i]) == bool(s.info["helper_success"])
             np.testing.assert_array_equal(np.asarray(bs.state.world.parent[i]), s.world.parent)
             np.testing.assert_allclose(float(bs.state.reward[i]), float(s.reward), atol=1e-5)
+
+
+def _valid_action(mask, episode: int, step: int) -> int:
+    """A valid helper action that depends only on (episode, step), whatever the schedule."""
+    m = np.asarray(mask)
+    return int((np.random.default_rng(1000 * episode + step).random(m.shape) * m).argmax())
+
+
+def test_async_batch_plays_each_episode_as_lockstep():
+    """`MjxBatch.advance` (each episode through its own step, a few substeps per call) gives every
+    episode exactly the trajectory that lockstep `MjxBatch.step` gives it."""
+    from benchmark.mjx.env import MjxBatch
+
+    eps, n_steps = _episodes(), 2
+    batch = MjxBatch(KITCHEN)
+    bs = batch.reset(eps)
+    for k in range(n_steps):
+        mask = np.asarray(bs.state.obs.action_mask)
+        bs = batch.step(bs, [_valid_action(mask[i], i, k) for i in range(len(eps))])
+
+    s = batch.reset_async(eps)
+    assert np.asarray(s.ready).all()
+    with pytest.raises(ValueError, match="ticks"):
+        batch.advance(s, np.zeros(len(eps), np.int32), ticks=0)
+    count, inflight, calls, partial = np.zeros(len(eps), int), np.zeros(len(eps), bool), 0, False
+    while (count < n_steps).any():
+        go = np.asarray(s.ready) & ~inflight & (count < n_steps)
+        mask = np.asarray(s.state.obs.action_mask)
+        acts = np.array([_valid_action(mask[i], i, count[i]) for i in range(len(eps))], np.int32)
+        s = batch.advance(s, acts, go=go, ticks=4)
+        calls += 1
+        inflight |= go
+        partial |= bool(inflight.any() and not np.asarray(s.ready)[inflight].all())
+        fin = inflight & np.asarray(s.ready)
+        count, inflight = count + fin, inflight & ~fin
+        assert calls < 200
+    assert partial  # 4 substeps per call: some step ran across calls (the schedule was async)
+    for name in ("parent", "spot", "holder", "held", "is_open", "is_on", "agent_cell", "step"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(s.state.world, name)), np.asarray(getattr(bs.state.world, name))
+        )
+    for name in ("action_mask", "visible", "is_open", "is_on"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(s.state.obs, name)), np.asarray(getattr(bs.state.obs, name))
+        )
+    for key in ("main_action", "main_success", "helper_success", "substeps"):
+        np.testing.assert_array_equal(np.asarray(s.state.info[key]), np.asarray(bs.state.info[key]))
+    np.testing.assert_allclose(np.asarray(s.state.reward), np.asarray(bs.state.reward), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(s.physics.data.qpos), np.asarray(bs.physics.data.qpos), atol=1e-4
+    )

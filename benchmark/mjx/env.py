@@ -17,6 +17,10 @@ on the env of that kitchen).
     bs = batch.step(bs, actions)                          # int32 [B] helper actions
     bs.state.obs, bs.state.reward, bs.state.info["substeps"]
 
+    s = batch.reset_async(episodes)                       # asynchronous: no waiting for the
+    s = batch.advance(s, actions, go=s.ready, ticks=16)   # slowest episode; the READY ones
+    s.ready, s.state.obs                                  # (s.ready) have a new state
+
 States are kernel `State`s (world, episode, obs, reward, terminated, truncated, info with arrays
 only); `MjxEnv` keeps the device physics of recent states itself, keyed by `info["physics_token"]`
 (the runner only ever steps the latest state).
@@ -199,36 +203,32 @@ def reset_episode(km: KitchenModel, bank: KitchenBank, ep: EpisodeArrays, cfg: c
     return state, Physics(data=d, model=em)
 
 
-def step_episode(km_mx, ix, bank: KitchenBank, cfg: config.EnvConfig, state: State, ph: Physics,
-                 action):  # fmt: skip
-    """One intentional step: the main agent's expert sub-action, then the helper's `action`
-    (`benchmark.physics.env.PhysicsEnv.step`). Returns (State, Physics)."""
+def _caps(ep: EpisodeArrays) -> jnp.ndarray:
+    return jnp.stack([ep.capability.astype(jnp.float32), jnp.asarray(pl.HELPER_CAPABILITY)])
+
+
+def _after_sub_action(ep: EpisodeArrays, lam, i, carry, out):
+    """Progress after sub-action i (0: the main agent, 1: the helper, skipped once the main agent
+    finished the task). carry = (world, data, episode model, goal conditions, forbidden object,
+    main agent done) before it; out = `plan`'s result. Returns (carry, (success, reward, substeps))."""
+    w, d, em, cond, forbidden, done_main = carry
+    w1, d1, em1, ok, moved, n = out
+    w1, r, _ = rules.update_progress(ep, w1, cond, jnp.where(i == 0, T.MAIN, T.HELPER), lam)
+    skip = (i == 1) & done_main
+    w1, d1, em1 = pl._keep(skip, (w, d, em), (w1, d1, em1))
+    r = jnp.where(skip, 0.0, r)
+    ok = jnp.where(skip, True, ok)
+    n = jnp.where(skip, 0, n)
+    done_main = jnp.where(i == 0, rules.task_done(ep, w1), done_main)
+    carry = (w1, d1, em1, rules.goal_conditions(ep, w1), jnp.where(i == 0, moved, forbidden),
+             done_main)  # fmt: skip
+    return carry, (ok, r, n)
+
+
+def _end_step(ix, bank, cfg, state: State, ph: Physics, w2, d, em, oks, rs, ns, main_action):
+    """The intentional step's outcome (done, truncation, reward, info, observation) after both
+    sub-actions. Returns (State, Physics); a finished episode stays as it was."""
     ep, w0 = state.episode, state.world
-    lam = cfg.lambda_e
-    main_action = rules.expert_action(bank, ep, w0)
-    cond0 = rules.goal_conditions(ep, w0)
-    caps = jnp.stack([ep.capability.astype(jnp.float32), jnp.asarray(pl.HELPER_CAPABILITY)])
-    acts = jnp.stack([main_action, jnp.asarray(action, jnp.int32)])
-
-    def sub_action(carry, i):
-        # i = 0: the main agent; i = 1: the helper (skipped once the main agent finished the task).
-        w, d, em, cond, forbidden, done_main = carry
-        w1, d1, em1, ok, moved, n = pl.plan(
-            km_mx, bank, ix, ep, w, d, em, i, acts[i], caps[i], forbidden
-        )
-        w1, r, _ = rules.update_progress(ep, w1, cond, jnp.where(i == 0, T.MAIN, T.HELPER), lam)
-        skip = (i == 1) & done_main
-        w1, d1, em1 = pl._keep(skip, (w, d, em), (w1, d1, em1))
-        r = jnp.where(skip, 0.0, r)
-        ok = jnp.where(skip, True, ok)
-        n = jnp.where(skip, 0, n)
-        done_main = jnp.where(i == 0, rules.task_done(ep, w1), done_main)
-        carry = (w1, d1, em1, rules.goal_conditions(ep, w1), jnp.where(i == 0, moved, forbidden),
-                 done_main)  # fmt: skip
-        return carry, (ok, r, n)
-
-    init = (w0, ph.data, ph.model, cond0, jnp.int32(-1), jnp.bool_(False))
-    (w2, d, em, _, _, _), (oks, rs, ns) = jax.lax.scan(sub_action, init, jnp.arange(2))
     done = rules.task_done(ep, w2)
     n_step = w0.step + 1
     w2 = w2.replace(step=n_step, done=done)
@@ -255,6 +255,183 @@ def step_episode(km_mx, ix, bank: KitchenBank, cfg: config.EnvConfig, state: Sta
     return pl._keep(finished, (old, ph), (new, new_ph))
 
 
+def step_episode(km_mx, ix, bank: KitchenBank, cfg: config.EnvConfig, state: State, ph: Physics,
+                 action):  # fmt: skip
+    """One intentional step: the main agent's expert sub-action, then the helper's `action`
+    (`benchmark.physics.env.PhysicsEnv.step`). Returns (State, Physics)."""
+    ep, w0 = state.episode, state.world
+    main_action = rules.expert_action(bank, ep, w0)
+    caps = _caps(ep)
+    acts = jnp.stack([main_action, jnp.asarray(action, jnp.int32)])
+
+    def sub_action(carry, i):
+        w, d, em, _, forbidden, _ = carry
+        out = pl.plan(km_mx, bank, ix, ep, w, d, em, i, acts[i], caps[i], forbidden)
+        return _after_sub_action(ep, cfg.lambda_e, i, carry, out)
+
+    init = (w0, ph.data, ph.model, rules.goal_conditions(ep, w0), jnp.int32(-1), jnp.bool_(False))
+    (w2, d, em, _, _, _), (oks, rs, ns) = jax.lax.scan(sub_action, init, jnp.arange(2))
+    return _end_step(ix, bank, cfg, state, ph, w2, d, em, oks, rs, ns, main_action)
+
+
+# ----------------------------------------------------------------------------- asynchronous batch
+#
+# Under vmap, each sub-action's while_loop runs until the slowest episode of the batch is done, so
+# a lockstep batch pays max(main) + max(helper) substeps per intentional step where an episode
+# needs their mean (about 5x more at batch 4096, bench/mjx_lockstep.py). `advance` instead runs a
+# fixed number of substep iterations over the batch; each episode goes through its own stages
+# (begin a sub-action, its physics, finish it) and, once its intentional step is done, waits as
+# READY for its next action while the others go on. The per-episode computation is the same as
+# `step_episode`'s, piece by piece.
+
+READY, BEGIN, PHYS, FINISH = range(4)
+
+
+@struct.dataclass
+class Job:
+    """An episode's intentional step in progress."""
+
+    stage: jnp.ndarray  # READY / BEGIN / PHYS / FINISH
+    i: jnp.ndarray  # the sub-action: 0 the main agent's, 1 the helper's
+    acts: jnp.ndarray  # int [2]: the main agent's expert action and the helper's
+    w: World  # before the current sub-action
+    cond: jnp.ndarray  # goal conditions before it
+    forbidden: jnp.ndarray  # what the main agent moved (the helper may not take it this step)
+    done_main: jnp.ndarray
+    oks: jnp.ndarray  # bool [2]
+    rs: jnp.ndarray  # float [2]
+    ns: jnp.ndarray  # int [2]
+    lp: pl.Loop  # the current sub-action's physics (its data and episode model between them)
+    pend: pl.Pending
+
+
+@struct.dataclass
+class AsyncState:
+    state: State  # the latest finished intentional step's state (what the helper observes)
+    physics: Physics
+    job: Job
+
+    @property
+    def ready(self) -> jnp.ndarray:
+        """bool [B]: episodes waiting for their next action."""
+        return self.job.stage == READY
+
+
+def _start_job(bank, state: State, ph: Physics, job: Job, action) -> Job:
+    ep, w0 = state.episode, state.world
+    acts = jnp.stack([rules.expert_action(bank, ep, w0), jnp.asarray(action, jnp.int32)])
+    return job.replace(
+        stage=jnp.int32(BEGIN), i=jnp.int32(0), acts=acts, w=w0,
+        cond=rules.goal_conditions(ep, w0), forbidden=jnp.int32(-1), done_main=jnp.bool_(False),
+        oks=jnp.ones(2, bool), rs=jnp.zeros(2, jnp.float32), ns=jnp.zeros(2, jnp.int32),
+        lp=job.lp.replace(d=ph.data, em=ph.model),
+    )  # fmt: skip
+
+
+def _begin(km_mx, ix, bank, ep: EpisodeArrays, job: Job) -> Job:
+    a = job.i
+    lp, pend = pl.plan_begin(km_mx, bank, ix, ep, job.w, job.lp.d, job.lp.em, a, job.acts[a],
+                             _caps(ep)[a], job.forbidden)  # fmt: skip
+    return job.replace(lp=lp, pend=pend, stage=jnp.int32(PHYS))
+
+
+def _finish(km_mx, ix, bank, cfg, state: State, ph: Physics, job: Job):
+    ep, i = state.episode, job.i
+    out = pl.plan_finish(km_mx, ix, ep, job.lp, job.pend)
+    carry = (job.w, job.lp.d, job.lp.em, job.cond, job.forbidden, job.done_main)
+    (w1, d1, em1, cond, forbidden, done_main), (ok, r, n) = _after_sub_action(
+        ep, cfg.lambda_e, i, carry, out
+    )
+    oks, rs, ns = job.oks.at[i].set(ok), job.rs.at[i].set(r), job.ns.at[i].set(n)
+    # The helper's sub-action is skipped once the main agent has finished the task: then its
+    # outcome is what `_after_sub_action` gives a skipped one (success, no reward, no substeps).
+    more = (i == 0) & ~done_main
+    job = job.replace(
+        stage=jnp.where(more, BEGIN, READY).astype(jnp.int32), i=jnp.int32(1), w=w1, cond=cond,
+        forbidden=forbidden, done_main=done_main, oks=oks, rs=rs, ns=ns,
+        lp=job.lp.replace(d=d1, em=em1),
+    )  # fmt: skip
+    new_state, new_ph = _end_step(ix, bank, cfg, state, ph, w1, d1, em1, oks, rs, ns, job.acts[0])
+    return pl._keep(more, (state, ph), (new_state, new_ph)), job
+
+
+def _idle_job(km_mx, ix, bank, state: State, ph: Physics) -> Job:
+    """A READY job of the right shapes (its loop and pending parts are overwritten at start)."""
+    ep = state.episode
+    shapes = jax.eval_shape(
+        lambda: pl.plan_begin(km_mx, bank, ix, ep, state.world, ph.data, ph.model, 1,
+                              jnp.int32(0), _caps(ep)[1], jnp.int32(-1))
+    )  # fmt: skip
+    lp, pend = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+    return Job(
+        stage=jnp.int32(READY), i=jnp.int32(0), acts=jnp.zeros(2, jnp.int32), w=state.world,
+        cond=rules.goal_conditions(ep, state.world), forbidden=jnp.int32(-1),
+        done_main=jnp.bool_(False), oks=jnp.ones(2, bool), rs=jnp.zeros(2, jnp.float32),
+        ns=jnp.zeros(2, jnp.int32), lp=lp, pend=pend,
+    )  # fmt: skip
+
+
+def _keep_batch(mask, new, old):
+    """Per-episode select over a batch: leaves have the batch as their leading axis."""
+
+    def pick(x, y):
+        return jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x, y)
+
+    return jax.tree_util.tree_map(pick, new, old)
+
+
+def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every) -> AsyncState:
+    """Start the READY episodes selected by `go` (bool [B]) on `actions` (int [B], the helper's),
+    then run at most `ticks` substep iterations of the whole batch (stopping early once every
+    episode is READY). Works on the batch; the per-episode pieces are vmapped.
+
+    Beginning and finishing sub-actions (the symbolic checks, kinematic edits, read-back, progress
+    and the new observation) cost about as much as a substep for the whole batch, whichever
+    episodes need them, so they are served every `every` iterations (and whenever no episode has
+    physics to run); an episode waits at most that long for them."""
+    vm = jax.vmap
+    st, ph, job = s.state, s.physics, s.job
+    start = go & (job.stage == READY) & ~(st.terminated | st.truncated)
+    job = _keep_batch(start, vm(functools.partial(_start_job, bank))(st, ph, job, actions), job)
+
+    def begin(job):
+        return _keep_batch(job.stage == BEGIN, vm(functools.partial(_begin, km_mx, ix, bank))(
+            st.episode, job), job)  # fmt: skip
+
+    def physics(job):
+        lp = vm(lambda lp, ep: pl.physics_iteration(km_mx, lp, ix, ep))(job.lp, st.episode)
+        return job.replace(
+            lp=_keep_batch((job.stage == PHYS) & (job.lp.phase != pl.END), lp, job.lp)
+        )
+
+    def finish(args):
+        st, ph, job = args
+        new = vm(functools.partial(_finish, km_mx, ix, bank, cfg))(st, ph, job)
+        fin = job.stage == FINISH
+        (nst, nph), njob = new
+        return _keep_batch(fin, nst, st), _keep_batch(fin, nph, ph), _keep_batch(fin, njob, job)
+
+    def body(carry):
+        k, st, ph, job = carry
+        running = (job.stage == PHYS) & (job.lp.phase != pl.END)
+        serve = (k % every == 0) | ~jnp.any(running)
+        fin = serve & jnp.any(job.stage == FINISH)
+        st, ph, job = jax.lax.cond(fin, finish, lambda a: a, (st, ph, job))
+        job = jax.lax.cond(serve & jnp.any(job.stage == BEGIN), begin, lambda j: j, job)
+        running = (job.stage == PHYS) & (job.lp.phase != pl.END)
+        job = jax.lax.cond(jnp.any(running), physics, lambda j: j, job)
+        done = (job.stage == PHYS) & (job.lp.phase == pl.END)
+        job = job.replace(stage=jnp.where(done, FINISH, job.stage).astype(jnp.int32))
+        return k + 1, st, ph, job
+
+    def cond(carry):
+        k, _, _, job = carry
+        return (k < ticks) & jnp.any(job.stage != READY)
+
+    _, st, ph, job = jax.lax.while_loop(cond, body, (jnp.int32(0), st, ph, job))
+    return AsyncState(state=st, physics=ph, job=job)
+
+
 class MjxBatch:
     """Many episodes of one kitchen on one device: `jit(vmap(reset/step))`."""
 
@@ -276,6 +453,11 @@ class MjxBatch:
         step = functools.partial(step_episode, mx, ix, self.bank, cfg)
         self._reset = jax.jit(jax.vmap(lambda ep: BatchState(*reset(ep))))
         self._step = jax.jit(jax.vmap(lambda bs, a: BatchState(*step(bs.state, bs.physics, a))))
+        idle = jax.vmap(functools.partial(_idle_job, mx, ix, self.bank))
+        self._idle = jax.jit(
+            lambda bs: AsyncState(bs.state, bs.physics, idle(bs.state, bs.physics))
+        )
+        self._advance = jax.jit(functools.partial(advance_batch, mx, ix, self.bank, cfg))
 
     def episodes(self, episodes: Sequence[Episode]) -> EpisodeArrays:
         bad = [e for e in episodes if e.kitchen_id != self.kitchen.seed]
@@ -292,7 +474,29 @@ class MjxBatch:
         return self._reset(episodes)
 
     def step(self, bs: BatchState, actions) -> BatchState:
+        """Every episode's next intentional step, in lockstep (the batch waits for its slowest)."""
         return self._step(bs, jnp.asarray(actions, jnp.int32))
+
+    def reset_async(self, episodes: Sequence[Episode] | EpisodeArrays) -> AsyncState:
+        """`reset` for `advance`: every episode READY for its first action."""
+        return self._idle(self.reset(episodes))
+
+    def advance(
+        self, s: AsyncState, actions, go=None, ticks: int = 16, every: int = 4
+    ) -> AsyncState:
+        """Asynchronous stepping: the READY episodes in `go` (default: all READY ones) start their
+        next intentional step with the helper's `actions` (int32 [B]; ignored elsewhere), then the
+        batch runs at most `ticks` substep iterations, each episode through its own step. Episodes
+        whose step ends wait READY (`s.ready`) with their new `s.state`, for the next call.
+        Sub-actions are begun and finished every `every` iterations (`advance_batch`).
+
+        An episode goes through exactly what `step` does to it, so its trajectory is the same;
+        only the batch no longer waits for its slowest episode (bench/mjx_lockstep.py)."""
+        if int(ticks) < 1 or int(every) < 1:
+            raise ValueError(f"ticks and every must be at least 1, got {ticks} and {every}")
+        go = s.ready if go is None else jnp.asarray(go, bool)
+        args = (jnp.asarray(actions, jnp.int32), go, jnp.int32(ticks), jnp.int32(every))
+        return self._advance(s, *args)
 
 
 class MjxEnv(kenv.KitchenSet):

@@ -392,31 +392,57 @@ def _next_phase(lp: Loop, until) -> jnp.ndarray:
     )
 
 
+def physics_iteration(mx: mjx.Model, lp: Loop, ix: Index, ep) -> Loop:
+    """One substep of the current phase (one `mjx.step`), then its early-exit test and, when the
+    phase is over, the kinematic edits into the next one. Only for `lp.phase != END`."""
+    d = lp.d
+    # A drawer is pulled until its friction will brake it to a stop at the end of travel.
+    left = (lp.end - d.qpos[lp.qadr]) * jnp.sign(lp.force)
+    v = d.qvel[lp.dof]
+    pull = jnp.where(left > v * v / (2 * lp.brake) + 1e-3, lp.force, 0.0)
+    frc = d.qfrc_applied.at[lp.dof].set(jnp.where(lp.phase == DRAWER, pull, d.qfrc_applied[lp.dof]))
+    d = mjx.step(lp.em.apply(mx), d.replace(qfrc_applied=frc))
+    lp = lp.replace(d=d, sub=lp.sub + 1, total=lp.total + 1)
+    budget = jnp.asarray(_BUDGET)[lp.phase]
+    chunk = jnp.where(lp.phase == DRAWER, 1, CHUNK)
+    check = (lp.sub % chunk == 0) | (lp.sub >= budget)
+    until = check & _until(lp, ix)
+    leave = until | (lp.sub >= budget)
+    return _keep(leave, _enter(lp, ix, ep, _next_phase(lp, until)), lp)
+
+
 def run_physics(mx: mjx.Model, lp: Loop, ix: Index, ep) -> Loop:
     """Step the phases until this episode's action is done (one `mjx.step` per iteration)."""
+    return lax.while_loop(
+        lambda lp: lp.phase != END, lambda lp: physics_iteration(mx, lp, ix, ep), lp
+    )
 
-    def cond(lp: Loop):
-        return lp.phase != END
 
-    def body(lp: Loop):
-        d = lp.d
-        # A drawer is pulled until its friction will brake it to a stop at the end of travel.
-        left = (lp.end - d.qpos[lp.qadr]) * jnp.sign(lp.force)
-        v = d.qvel[lp.dof]
-        pull = jnp.where(left > v * v / (2 * lp.brake) + 1e-3, lp.force, 0.0)
-        frc = d.qfrc_applied.at[lp.dof].set(
-            jnp.where(lp.phase == DRAWER, pull, d.qfrc_applied[lp.dof])
-        )
-        d = mjx.step(lp.em.apply(mx), d.replace(qfrc_applied=frc))
-        lp = lp.replace(d=d, sub=lp.sub + 1, total=lp.total + 1)
-        budget = jnp.asarray(_BUDGET)[lp.phase]
-        chunk = jnp.where(lp.phase == DRAWER, 1, CHUNK)
-        check = (lp.sub % chunk == 0) | (lp.sub >= budget)
-        until = check & _until(lp, ix)
-        leave = until | (lp.sub >= budget)
-        return _keep(leave, _enter(lp, ix, ep, _next_phase(lp, until)), lp)
+@struct.dataclass
+class Pending:
+    """What an action's read-back needs from before its physics loop (`plan_begin` → `plan_finish`)."""
 
-    return lax.while_loop(cond, body, lp)
+    w: World  # the world the action started from
+    a: jnp.ndarray
+    action: jnp.ndarray
+    in_table: jnp.ndarray
+    verb: jnp.ndarray
+    t: jnp.ndarray
+    tf: jnp.ndarray
+    hand: jnp.ndarray
+    present: jnp.ndarray
+    dest: jnp.ndarray
+    yaw: jnp.ndarray
+    path: jnp.ndarray
+    lifting: jnp.ndarray
+    placed: jnp.ndarray
+    door_verb: jnp.ndarray
+    push: jnp.ndarray
+    before_open: jnp.ndarray
+    before_on: jnp.ndarray
+    parked: jnp.ndarray  # bool [N]
+    saved_qpos: jnp.ndarray  # [N, 7] the parked objects' poses
+    saved_qvel: jnp.ndarray  # [N, 6]
 
 
 def plan(
@@ -424,7 +450,21 @@ def plan(
     em: EpisodeModel, a, action, capability, forbidden,
 ):  # fmt: skip
     """Agent a's intentional action (`benchmark.physics.planner.Planner.act` in JAX). Returns
-    (world, data, episode model, success, moved object or -1, substeps)."""
+    (world, data, episode model, success, moved object or -1, substeps).
+
+    It is `plan_begin`, the physics loop to the end of the action, then `plan_finish`; an
+    asynchronous batch (`benchmark.mjx.env.advance`) runs the same three pieces itself."""
+    lp, pend = plan_begin(mx, bank, ix, ep, w, d, em, a, action, capability, forbidden)
+    return plan_finish(mx, ix, ep, run_physics(mx, lp, ix, ep), pend)
+
+
+def plan_begin(
+    mx: mjx.Model, bank: KitchenBank, ix: Index, ep: EpisodeArrays, w: World, d: mjx.Data,
+    em: EpisodeModel, a, action, capability, forbidden,
+) -> tuple[Loop, Pending]:  # fmt: skip
+    """The action up to its physics loop: the symbolic checks and the kinematic edits. Returns the
+    loop's start (phase END when nothing is to be simulated) and what `plan_finish` needs."""
+    w_in = w
     other = 1 - a
     action = jnp.asarray(action, jnp.int32)
     in_table, verb, t = rules.decode(action)
@@ -547,8 +587,33 @@ def plan(
     )  # fmt: skip
     parked = ix.obj_present & ~moving & (lp.phase != END)
     d, saved = park(d, ix, parked)
-    lp = run_physics(mx, lp.replace(d=d), ix, ep)
-    d, em = unpark(lp.d, ix, parked, saved), lp.em
+    pend = Pending(
+        w=w_in, a=jnp.asarray(a, jnp.int32), action=action, in_table=in_table, verb=verb, t=t,
+        tf=tf, hand=hand, present=present, dest=dest, yaw=yaw, path=path, lifting=lifting,
+        placed=placed, door_verb=door_verb, push=push, before_open=before_open,
+        before_on=before_on, parked=parked, saved_qpos=saved[0], saved_qvel=saved[1],
+    )  # fmt: skip
+    return lp.replace(d=d), pend
+
+
+def plan_finish(mx: mjx.Model, ix: Index, ep: EpisodeArrays, lp: Loop, pend: Pending):
+    """The action after its physics loop (`lp.phase == END`): the parked objects back, the hand to
+    rest after a put, the symbolic read-back and the action's success. Returns (world, data,
+    episode model, success, moved object or -1, substeps)."""
+    w, a, action, verb, t, tf, hand = (
+        pend.w,
+        pend.a,
+        pend.action,
+        pend.verb,
+        pend.t,
+        pend.tf,
+        pend.hand,
+    )
+    in_table, present, placed, lifting = pend.in_table, pend.present, pend.placed, pend.lifting
+    door_verb, push, dest, yaw, path = pend.door_verb, pend.push, pend.dest, pend.yaw, pend.path
+    before_open, before_on, o = pend.before_open, pend.before_on, jnp.maximum(hand, 0)
+    d = unpark(lp.d, ix, pend.parked, (pend.saved_qpos, pend.saved_qvel))
+    em = lp.em
     rest_a = jnp.concatenate([base_xy(d, ix, a), rest_height(em, ix, a)[None]])
     d = set_hand(d, ix, ep, a, rest_a, jnp.zeros(N, bool), when=placed)
 
