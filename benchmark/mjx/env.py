@@ -386,9 +386,10 @@ def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every
     episode is READY). Works on the batch; the per-episode pieces are vmapped.
 
     Beginning and finishing sub-actions (the symbolic checks, kinematic edits, read-back, progress
-    and the new observation) cost about as much as a substep for the whole batch, whichever
-    episodes need them, so they are served every `every` iterations (and whenever no episode has
-    physics to run); an episode waits at most that long for them."""
+    and the new observation) run vmapped over the whole batch whenever any episode needs them, so
+    serving them at every iteration costs the batch that work at almost every iteration (slower
+    than lockstep on the CPU box). They are served every `every` iterations instead (and whenever
+    no episode has physics to run); an episode waits at most that long for them."""
     vm = jax.vmap
     st, ph, job = s.state, s.physics, s.job
     start = go & (job.stage == READY) & ~(st.terminated | st.truncated)
