@@ -473,6 +473,44 @@ def _async_run(
     return t, done, substeps, calls
 
 
+def _async_pieces(b, s, repeats: int) -> dict:
+    """ms per batched call of the three pieces `MjxBatch.advance` serves, each its own jitted call
+    on the same mid-step batch: beginning a sub-action, one physics iteration, finishing one
+    (read-back, progress and the new state). Tells what `every` amortises."""
+    import functools
+
+    import jax
+
+    from benchmark.mjx import env as E
+    from benchmark.mjx import planner as pl
+
+    mx, ix, bank, cfg = b.km.mx, b.km.ix, b.bank, b.config
+    ep = s.state.episode
+    fns = {
+        "begin": (jax.jit(jax.vmap(functools.partial(E._begin, mx, ix, bank))), (ep, s.job)),
+        "physics_iteration": (
+            jax.jit(jax.vmap(lambda lp, e: pl.physics_iteration(mx, lp, ix, e))),
+            (s.job.lp, ep),
+        ),  # fmt: skip
+        "finish": (
+            jax.jit(jax.vmap(functools.partial(E._finish, mx, ix, bank, cfg))),
+            (s.state, s.physics, s.job),
+        ),  # fmt: skip
+    }
+    out = {}
+    for name, (fn, args) in fns.items():
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        compile_s = time.perf_counter() - t0
+        times = []
+        for _ in range(max(repeats, 3)):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            times.append(time.perf_counter() - t0)
+        out[name] = {"ms": 1e3 * float(np.median(times)), "compile_s": compile_s}
+    return out
+
+
 class _NotAsked(Exception):
     """A measurement the command line did not ask for."""
 
@@ -578,6 +616,16 @@ def mjx_intentional(
                 arow["error"] = short_error(e)
                 log(f"  MjxBatch impl={impl} batch={batch} async: {arow['error'][:300]}")
             out["rows"].append(arow)
+        if ticks > 0 and everys and not over_budget():
+            try:
+                s = b.reset_async(episodes)
+                s = b.advance(s, _random_actions(rng, np.asarray(s.state.obs.action_mask)), ticks=3)
+                pieces = _async_pieces(b, s, repeats)
+                out.setdefault("async_pieces", {})[str(batch)] = pieces
+                log(f"  MjxBatch impl={impl} batch={batch:6d} advance pieces (ms per batched call): "
+                    + ", ".join(f"{k} {v['ms']:.1f}" for k, v in pieces.items()))  # fmt: skip
+            except Exception as e:  # noqa: BLE001
+                out.setdefault("async_pieces", {})[str(batch)] = {"error": short_error(e)}
     return out
 
 
@@ -724,6 +772,14 @@ def report(paths: list[str]) -> str:
                     lines.append(f"| {x['batch']} | {mode} | {x['steps_per_s']:,.1f} | {rel} | "
                                  f"{x['substeps_per_step']:.0f} | {x['first_step_s']:.0f} |")  # fmt: skip
             lines.append("")
+        for impl, v in r.get("mjx_intentional", {}).items():
+            for batch, pieces in v.get("async_pieces", {}).items():
+                if "error" in pieces:
+                    lines += [f"advance pieces, impl={impl}, batch {batch}: {pieces['error']}", ""]
+                    continue
+                lines += [f"advance pieces, impl={impl}, batch {batch} (ms per batched call):", "",
+                          "| piece | ms |", "|---|---:|"]  # fmt: skip
+                lines += [f"| {k} | {x['ms']:.2f} |" for k, x in pieces.items()] + [""]
         lines += [f"value {r['value']:,} {r['unit']}, baseline {r['baseline']}, ratio "
                   f"{r['ratio']}", ""]  # fmt: skip
     return "\n".join(lines)
