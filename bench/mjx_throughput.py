@@ -563,7 +563,7 @@ def mjx_intentional(
             bs = jax.block_until_ready(b.step(bs, _random_actions(rng, mask(bs))))
             row["first_step_s"] = time.perf_counter() - t0  # compile included
             times, resets = [], []
-            for _ in range(repeats):
+            for rep in range(repeats + 1):  # the first, untimed: the first runs are slower
                 t0 = time.perf_counter()
                 bs = jax.block_until_ready(b.reset(episodes))
                 resets.append(time.perf_counter() - t0)
@@ -574,7 +574,8 @@ def mjx_intentional(
                     bs = jax.block_until_ready(b.step(bs, actions))
                     t += time.perf_counter() - t0
                     substeps += int(np.asarray(bs.state.info["substeps"]).sum())
-                times.append(t)
+                if rep:
+                    times.append(t)
             t = float(np.median(times))
             row.update(seconds=t, steps_per_s=batch * steps / t, reset_s=float(np.median(resets)),
                        substeps_per_step=substeps / (batch * steps),
@@ -602,8 +603,10 @@ def mjx_intentional(
                 acts = _random_actions(rng, np.asarray(s.state.obs.action_mask))
                 jax.block_until_ready(b.advance(s, acts, ticks=ticks, every=every))
                 arow["first_step_s"] = time.perf_counter() - t0  # first advance, compile included
-                runs = [_async_run(b, episodes, batch, steps, ticks, every, rng)
-                        for _ in range(repeats)]  # fmt: skip
+                runs = [
+                    _async_run(b, episodes, batch, steps, ticks, every, rng)
+                    for _ in range(repeats + 1)
+                ][1:]  # the first, untimed, as for lockstep
                 t, n, sub, calls = sorted(runs, key=lambda r: r[0] / max(r[1], 1))[len(runs) // 2]
                 arow.update(seconds=t, steps_done=n, advance_calls=calls, steps_per_s=n / t,
                             substeps_per_step=sub / max(n, 1), physics_steps_per_s=sub / t,

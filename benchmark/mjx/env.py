@@ -387,9 +387,10 @@ def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every
 
     Beginning and finishing sub-actions (the symbolic checks, kinematic edits, read-back, progress
     and the new observation) run vmapped over the whole batch whenever any episode needs them, so
-    serving them at every iteration costs the batch that work at almost every iteration (slower
-    than lockstep on the CPU box). They are served every `every` iterations instead (and whenever
-    no episode has physics to run); an episode waits at most that long for them."""
+    at a large batch they would run at almost every iteration. They are served every `every`
+    iterations (and whenever no episode has physics to run); an episode waits at most that long
+    for them. On the CPU they cost about a sixth of a physics iteration and `every` matters
+    little; on the GPU it is to be measured (docs/performance.md)."""
     vm = jax.vmap
     st, ph, job = s.state, s.physics, s.job
     start = go & (job.stage == READY) & ~(st.terminated | st.truncated)
