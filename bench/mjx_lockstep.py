@@ -14,6 +14,10 @@ batch size: for B independent episodes, ``E[max of B draws]`` from each sub-acti
 distribution (exact, from the CDF; no sampling). ``one_loop_substeps`` is the same for a planner
 that ran both sub-actions of an episode in one loop (the batch then waits for the slowest sum).
 
+This is a lower bound on MJX's lockstep cost: MJX still runs a skipped helper sub-action (the
+main agent finished the task; counted here as 0 substeps) and steps finished episodes, discarding
+the results.
+
 The efficiency ``mean / lockstep`` is the fraction of the batch's substeps that advance an episode;
 its inverse is the factor lost to lockstep. The last stdout line is the result object
 (`bench/common.py`): ``value`` is the lockstep substeps per intentional step at ``--headline``

@@ -446,31 +446,31 @@ def _random_actions(rng: np.random.Generator, mask: np.ndarray) -> np.ndarray:
 def _async_run(
     b, episodes, batch: int, steps: int, ticks: int, every: int, rng
 ) -> tuple[float, int, int, int]:
-    """`MjxBatch.advance` with a random valid helper until `batch * steps` intentional steps are
-    done (or every episode has ended). Returns (seconds in advance calls, steps done, their
-    substeps, advance calls); the host's choice of actions is not timed."""
+    """`MjxBatch.advance` with a random valid helper until every episode has done `steps`
+    intentional steps (or has ended), as lockstep runs `steps` steps of every episode. Returns
+    (seconds in advance calls, steps done, their substeps, advance calls); the host's choice of
+    actions is not timed."""
     import jax
 
     s = jax.block_until_ready(b.reset_async(episodes))
-    inflight = np.zeros(batch, bool)
-    done = substeps = calls = 0
+    count = np.zeros(batch, int)
+    substeps = calls = 0
     t = 0.0
-    while done < batch * steps:
+    while True:
         ended = np.asarray(s.state.terminated) | np.asarray(s.state.truncated)
-        go = np.asarray(s.ready) & ~inflight & ~ended
-        if not go.any() and not inflight.any():
-            break  # every episode has ended
+        ready = np.asarray(s.ready)
+        go = ready & ~ended & (count < steps)
+        if not go.any() and ready.all():
+            break  # every episode has done its steps or has ended
         actions = _random_actions(rng, np.asarray(s.state.obs.action_mask))
         t0 = time.perf_counter()
         s = jax.block_until_ready(b.advance(s, actions, go=go, ticks=ticks, every=every))
         t += time.perf_counter() - t0
         calls += 1
-        inflight |= go
-        fin = inflight & np.asarray(s.ready)
-        done += int(fin.sum())
+        fin = np.asarray(s.stepped)
+        count += fin
         substeps += int(np.asarray(s.state.info["substeps"])[fin].sum())
-        inflight &= ~fin
-    return t, done, substeps, calls
+    return t, int(count.sum()), substeps, calls
 
 
 def _async_pieces(b, s, repeats: int) -> dict:
@@ -566,7 +566,8 @@ def mjx_intentional(
             for rep in range(repeats + 1):  # the first, untimed: the first runs are slower
                 t0 = time.perf_counter()
                 bs = jax.block_until_ready(b.reset(episodes))
-                resets.append(time.perf_counter() - t0)
+                if rep:
+                    resets.append(time.perf_counter() - t0)
                 substeps, t = 0, 0.0
                 for _ in range(steps):  # the helper's choice (host) is not timed
                     actions = _random_actions(rng, mask(bs))
@@ -827,6 +828,16 @@ def main() -> None:
                    help="no MJX physics measurement starts after this many seconds")  # fmt: skip
     p.add_argument("--report", nargs="+", metavar="JSON", help="print tables of saved results")
     a = p.parse_args()
+    try:
+        int_every = parse_ints(a.int_every)
+        parse_ints(a.int_batches)
+    except ValueError:
+        p.error("--int-every and --int-batches take comma-separated integers")
+    modes = set(a.int_modes.split(","))
+    if not modes <= {"lockstep", "async"}:
+        p.error(f"--int-modes takes lockstep and/or async, got {a.int_modes!r}")
+    if a.repeats < 1 or a.int_ticks < 0 or min(int_every, default=1) < 1:
+        p.error("--repeats and --int-every must be at least 1, --int-ticks at least 0")
     if a.report:
         print(report(a.report))
         return
@@ -913,14 +924,11 @@ def main() -> None:
             result, "c_intentional", lambda: c_intentional(a.kitchen, procs, a.int_seconds)
         )
         int_one = next((r["steps_per_s"] for r in rows if r.get("processes") == 1), None)
-        modes = set(a.int_modes.split(","))
-        if not modes <= {"lockstep", "async"}:
-            p.error(f"--int-modes takes lockstep and/or async, got {a.int_modes!r}")
         result["mjx_intentional"] = {}
         for impl in impls:
             guarded(result["mjx_intentional"], impl, lambda impl=impl: mjx_intentional(
                 a.kitchen, impl, parse_ints(a.int_batches), a.int_steps, a.repeats,
-                a.int_ticks if "async" in modes else 0, parse_ints(a.int_every),
+                a.int_ticks if "async" in modes else 0, int_every,
                 "lockstep" in modes,
             ))  # fmt: skip
     best = max((r.get("steps_per_s", 0.0) for v in result.get("mjx_physics", {}).values()

@@ -200,22 +200,27 @@ def _valid_action(mask, episode: int, step: int) -> int:
     return int((np.random.default_rng(1000 * episode + step).random(m.shape) * m).argmax())
 
 
-def test_async_batch_plays_each_episode_as_lockstep():
+def test_async_batch_plays_each_episode_as_lockstep(mjx_env):
     """`MjxBatch.advance` (each episode through its own step, a few substeps per call) gives every
-    episode exactly the trajectory that lockstep `MjxBatch.step` gives it."""
+    episode exactly the trajectory that a whole intentional step at a time gives it (`MjxEnv`, the
+    same per-episode step that lockstep `MjxBatch.step` vmaps; the slow test checks that one)."""
     from benchmark.mjx.env import MjxBatch
 
     eps, n_steps = _episodes(), 2
-    batch = MjxBatch(KITCHEN)
-    bs = batch.reset(eps)
+    singles = [mjx_env.reset(jax.random.key(0), mjx_env.episode(e)) for e in eps]
     for k in range(n_steps):
-        mask = np.asarray(bs.state.obs.action_mask)
-        bs = batch.step(bs, [_valid_action(mask[i], i, k) for i in range(len(eps))])
+        singles = [mjx_env.step(st, _valid_action(st.obs.action_mask, i, k))
+                   for i, st in enumerate(singles)]  # fmt: skip
 
+    batch = MjxBatch(KITCHEN)
     s = batch.reset_async(eps)
     assert np.asarray(s.ready).all()
     with pytest.raises(ValueError, match="ticks"):
         batch.advance(s, np.zeros(len(eps), np.int32), ticks=0)
+    with pytest.raises(ValueError, match="one entry per episode"):
+        batch.advance(s, np.zeros(len(eps) + 1, np.int32))
+    with pytest.raises(TypeError, match="reset_async"):
+        batch.advance(s.state, np.zeros(len(eps), np.int32))
     count, inflight, calls, partial = np.zeros(len(eps), int), np.zeros(len(eps), bool), 0, False
     while (count < n_steps).any():
         go = np.asarray(s.ready) & ~inflight & (count < n_steps)
@@ -226,20 +231,21 @@ def test_async_batch_plays_each_episode_as_lockstep():
         inflight |= go
         partial |= bool(inflight.any() and not np.asarray(s.ready)[inflight].all())
         fin = inflight & np.asarray(s.ready)
+        np.testing.assert_array_equal(np.asarray(s.stepped), fin)  # the steps that ended
         count, inflight = count + fin, inflight & ~fin
         assert calls < 200
     assert partial  # 4 substeps per call: some step ran across calls (the schedule was async)
-    for name in ("parent", "spot", "holder", "held", "is_open", "is_on", "agent_cell", "step"):
-        np.testing.assert_array_equal(
-            np.asarray(getattr(s.state.world, name)), np.asarray(getattr(bs.state.world, name))
-        )
-    for name in ("action_mask", "visible", "is_open", "is_on"):
-        np.testing.assert_array_equal(
-            np.asarray(getattr(s.state.obs, name)), np.asarray(getattr(bs.state.obs, name))
-        )
-    for key in ("main_action", "main_success", "helper_success", "substeps"):
-        np.testing.assert_array_equal(np.asarray(s.state.info[key]), np.asarray(bs.state.info[key]))
-    np.testing.assert_allclose(np.asarray(s.state.reward), np.asarray(bs.state.reward), atol=1e-6)
-    np.testing.assert_allclose(
-        np.asarray(s.physics.data.qpos), np.asarray(bs.physics.data.qpos), atol=1e-4
-    )
+    for i, single in enumerate(singles):
+        for name in ("parent", "spot", "holder", "held", "is_open", "is_on", "agent_cell", "step"):
+            np.testing.assert_array_equal(
+                np.asarray(getattr(s.state.world, name))[i], np.asarray(getattr(single.world, name))
+            )
+        for name in ("action_mask", "visible", "is_open", "is_on"):
+            np.testing.assert_array_equal(
+                np.asarray(getattr(s.state.obs, name))[i], np.asarray(getattr(single.obs, name))
+            )
+        for key in ("main_action", "main_success", "helper_success", "substeps"):
+            assert np.asarray(s.state.info[key])[i] == np.asarray(single.info[key]), key
+        assert float(s.state.reward[i]) == pytest.approx(float(single.reward), abs=1e-5)
+        qpos = mjx_env._physics[int(single.info["physics_token"])].data.qpos
+        np.testing.assert_allclose(np.asarray(s.physics.data.qpos)[i], qpos, atol=1e-4)

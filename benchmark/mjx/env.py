@@ -18,8 +18,8 @@ on the env of that kitchen).
     bs.state.obs, bs.state.reward, bs.state.info["substeps"]
 
     s = batch.reset_async(episodes)                       # asynchronous: no waiting for the
-    s = batch.advance(s, actions, go=s.ready, ticks=16)   # slowest episode; the READY ones
-    s.ready, s.state.obs                                  # (s.ready) have a new state
+    s = batch.advance(s, actions, go=s.ready, ticks=16)   # slowest episode; those whose step
+    s.stepped, s.state.obs                                # ended (s.stepped) have a new state
 
 States are kernel `State`s (world, episode, obs, reward, terminated, truncated, info with arrays
 only); `MjxEnv` keeps the device physics of recent states itself, keyed by `info["physics_token"]`
@@ -282,7 +282,7 @@ def step_episode(km_mx, ix, bank: KitchenBank, cfg: config.EnvConfig, state: Sta
 # fixed number of substep iterations over the batch; each episode goes through its own stages
 # (begin a sub-action, its physics, finish it) and, once its intentional step is done, waits as
 # READY for its next action while the others go on. The per-episode computation is the same as
-# `step_episode`'s, piece by piece.
+# `step_episode`'s, piece by piece (an ended episode is not stepped at all).
 
 READY, BEGIN, PHYS, FINISH = range(4)
 
@@ -310,10 +310,12 @@ class AsyncState:
     state: State  # the latest finished intentional step's state (what the helper observes)
     physics: Physics
     job: Job
+    stepped: jnp.ndarray  # bool [B]: the episode's intentional step ended in the last call
 
     @property
     def ready(self) -> jnp.ndarray:
-        """bool [B]: episodes waiting for their next action."""
+        """bool [B]: episodes not in an intentional step. Those not ended (terminated or
+        truncated) wait for their next action; ended ones are never started again."""
         return self.job.stage == READY
 
 
@@ -338,6 +340,8 @@ def _begin(km_mx, ix, bank, ep: EpisodeArrays, job: Job) -> Job:
 def _finish(km_mx, ix, bank, cfg, state: State, ph: Physics, job: Job):
     ep, i = state.episode, job.i
     out = pl.plan_finish(km_mx, ix, ep, job.lp, job.pend)
+    # `_after_sub_action` restores the pre-sub-action (world, data, model) only for a skipped
+    # helper, which `advance` never begins; so the post-physics data stands in for them here.
     carry = (job.w, job.lp.d, job.lp.em, job.cond, job.forbidden, job.done_main)
     (w1, d1, em1, cond, forbidden, done_main), (ok, r, n) = _after_sub_action(
         ep, cfg.lambda_e, i, carry, out
@@ -363,6 +367,9 @@ def _idle_job(km_mx, ix, bank, state: State, ph: Physics) -> Job:
                               jnp.int32(0), _caps(ep)[1], jnp.int32(-1))
     )  # fmt: skip
     lp, pend = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+    # An idle episode is still stepped (masked) with the batch: give it its real scene, not a zero
+    # one with every body at the origin.
+    lp = lp.replace(d=ph.data, em=ph.model)
     return Job(
         stage=jnp.int32(READY), i=jnp.int32(0), acts=jnp.zeros(2, jnp.int32), w=state.world,
         cond=rules.goal_conditions(ep, state.world), forbidden=jnp.int32(-1),
@@ -394,6 +401,7 @@ def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every
     vm = jax.vmap
     st, ph, job = s.state, s.physics, s.job
     start = go & (job.stage == READY) & ~(st.terminated | st.truncated)
+    stepped = jnp.zeros_like(start)
     job = _keep_batch(start, vm(functools.partial(_start_job, bank))(st, ph, job, actions), job)
 
     def begin(job):
@@ -407,31 +415,33 @@ def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every
         )
 
     def finish(args):
-        st, ph, job = args
+        st, ph, job, stepped = args
         new = vm(functools.partial(_finish, km_mx, ix, bank, cfg))(st, ph, job)
         fin = job.stage == FINISH
         (nst, nph), njob = new
-        return _keep_batch(fin, nst, st), _keep_batch(fin, nph, ph), _keep_batch(fin, njob, job)
+        stepped = stepped | (fin & (njob.stage == READY))  # the intentional step ended
+        return (_keep_batch(fin, nst, st), _keep_batch(fin, nph, ph), _keep_batch(fin, njob, job),
+                stepped)  # fmt: skip
 
     def body(carry):
-        k, st, ph, job = carry
+        k, st, ph, job, stepped = carry
         running = (job.stage == PHYS) & (job.lp.phase != pl.END)
         serve = (k % every == 0) | ~jnp.any(running)
         fin = serve & jnp.any(job.stage == FINISH)
-        st, ph, job = jax.lax.cond(fin, finish, lambda a: a, (st, ph, job))
+        st, ph, job, stepped = jax.lax.cond(fin, finish, lambda a: a, (st, ph, job, stepped))
         job = jax.lax.cond(serve & jnp.any(job.stage == BEGIN), begin, lambda j: j, job)
         running = (job.stage == PHYS) & (job.lp.phase != pl.END)
         job = jax.lax.cond(jnp.any(running), physics, lambda j: j, job)
         done = (job.stage == PHYS) & (job.lp.phase == pl.END)
         job = job.replace(stage=jnp.where(done, FINISH, job.stage).astype(jnp.int32))
-        return k + 1, st, ph, job
+        return k + 1, st, ph, job, stepped
 
     def cond(carry):
-        k, _, _, job = carry
+        k, _, _, job, _ = carry
         return (k < ticks) & jnp.any(job.stage != READY)
 
-    _, st, ph, job = jax.lax.while_loop(cond, body, (jnp.int32(0), st, ph, job))
-    return AsyncState(state=st, physics=ph, job=job)
+    _, st, ph, job, stepped = jax.lax.while_loop(cond, body, (jnp.int32(0), st, ph, job, stepped))
+    return AsyncState(state=st, physics=ph, job=job, stepped=stepped)
 
 
 class MjxBatch:
@@ -457,7 +467,12 @@ class MjxBatch:
         self._step = jax.jit(jax.vmap(lambda bs, a: BatchState(*step(bs.state, bs.physics, a))))
         idle = jax.vmap(functools.partial(_idle_job, mx, ix, self.bank))
         self._idle = jax.jit(
-            lambda bs: AsyncState(bs.state, bs.physics, idle(bs.state, bs.physics))
+            lambda bs: AsyncState(
+                bs.state,
+                bs.physics,
+                idle(bs.state, bs.physics),
+                jnp.zeros(bs.state.reward.shape, bool),
+            )
         )
         self._advance = jax.jit(functools.partial(advance_batch, mx, ix, self.bank, cfg))
 
@@ -492,11 +507,22 @@ class MjxBatch:
         whose step ends wait READY (`s.ready`) with their new `s.state`, for the next call.
         Sub-actions are begun and finished every `every` iterations (`advance_batch`).
 
-        An episode goes through exactly what `step` does to it, so its trajectory is the same;
-        only the batch no longer waits for its slowest episode (bench/mjx_lockstep.py)."""
+        A running episode goes through exactly what `step` does to it, so its trajectory is the
+        same; only the batch no longer waits for its slowest episode (bench/mjx_lockstep.py).
+        Unlike `step`, an ended episode (terminated or truncated) is not stepped at all: it stays
+        READY with its last state. `s.stepped` marks the episodes whose step ended in this call:
+        their `s.state` (observation, reward, info) is new."""
+        if not isinstance(s, AsyncState):
+            raise TypeError(f"advance takes the AsyncState of reset_async, got {type(s).__name__}")
         if int(ticks) < 1 or int(every) < 1:
             raise ValueError(f"ticks and every must be at least 1, got {ticks} and {every}")
+        n = s.job.stage.shape[0]
         go = s.ready if go is None else jnp.asarray(go, bool)
+        if np.shape(actions) != (n,) or go.shape != (n,):
+            raise ValueError(
+                f"actions and go must have one entry per episode ({n}), got shapes "
+                f"{np.shape(actions)} and {go.shape}"
+            )
         args = (jnp.asarray(actions, jnp.int32), go, jnp.int32(ticks), jnp.int32(every))
         return self._advance(s, *args)
 

@@ -453,7 +453,8 @@ def plan(
     (world, data, episode model, success, moved object or -1, substeps).
 
     It is `plan_begin`, the physics loop to the end of the action, then `plan_finish`; an
-    asynchronous batch (`benchmark.mjx.env.advance`) runs the same three pieces itself."""
+    asynchronous batch (`benchmark.mjx.env.advance_batch`, `MjxBatch.advance`) runs the same
+    three pieces itself."""
     lp, pend = plan_begin(mx, bank, ix, ep, w, d, em, a, action, capability, forbidden)
     return plan_finish(mx, ix, ep, run_physics(mx, lp, ix, ep), pend)
 
