@@ -444,12 +444,15 @@ def _random_actions(rng: np.random.Generator, mask: np.ndarray) -> np.ndarray:
 
 
 def _async_run(
-    b, episodes, batch: int, steps: int, ticks: int, every: int, rng
+    b, episodes, batch: int, steps: int, ticks: int, every: int, rng, steady: bool = False
 ) -> tuple[float, int, int, int]:
-    """`MjxBatch.advance` with a random valid helper until every episode has done `steps`
-    intentional steps (or has ended), as lockstep runs `steps` steps of every episode. Returns
-    (seconds in advance calls, steps done, their substeps, advance calls); the host's choice of
-    actions is not timed."""
+    """`MjxBatch.advance` with a random valid helper. Fixed work (default): until every episode
+    has done `steps` intentional steps (or has ended), as lockstep runs `steps` steps of every
+    episode; the run then waits for its slowest episode's last steps. Steady (`steady=True`):
+    every episode keeps going until the batch has done `batch * steps` steps in all, as a stream
+    of episodes would (episodes whose steps are quicker do more of them). Returns (seconds in
+    advance calls, steps done, their substeps, advance calls); the host's choice of actions is
+    not timed."""
     import jax
 
     s = jax.block_until_ready(b.reset_async(episodes))
@@ -459,9 +462,9 @@ def _async_run(
     while True:
         ended = np.asarray(s.state.terminated) | np.asarray(s.state.truncated)
         ready = np.asarray(s.ready)
-        go = ready & ~ended & (count < steps)
-        if not go.any() and ready.all():
-            break  # every episode has done its steps or has ended
+        go = ready & ~ended & ((count < steps) | steady)
+        if (steady and count.sum() >= batch * steps) or (not go.any() and ready.all()):
+            break  # done (or every episode has ended)
         actions = _random_actions(rng, np.asarray(s.state.obs.action_mask))
         t0 = time.perf_counter()
         s = jax.block_until_ready(b.advance(s, actions, go=go, ticks=ticks, every=every))
@@ -516,8 +519,9 @@ class _NotAsked(Exception):
 
 
 def mjx_intentional(
-    kitchen, impl, batches, steps, repeats, ticks: int = 0, everys=(4,), lockstep: bool = True
-) -> dict:
+    kitchen, impl, batches, steps, repeats, ticks: int = 0, everys=(4,), lockstep: bool = True,
+    steady: bool = False,
+) -> dict:  # fmt: skip
     """Intentional steps/s of `MjxBatch`: lockstep (bs = b.reset(episodes); bs = b.step(bs,
     actions)) and, with `ticks` > 0, asynchronous (`b.advance(s, actions, ticks=ticks,
     every=every)`) for each of `everys`."""
@@ -592,10 +596,12 @@ def mjx_intentional(
             out["rows"].append(row)
             break
         out["rows"].append(row)
-        for every in everys if ticks > 0 else ():
+        asked = [(e, False) for e in everys] + ([(everys[0], True)] if steady and everys else [])
+        for every, steady_run in asked if ticks > 0 else ():
             if over_budget():
                 break
-            arow = {"batch": batch, "steps": steps, "mode": "async", "ticks": ticks, "every": every}
+            arow = {"batch": batch, "steps": steps, "mode": "async", "ticks": ticks, "every": every,
+                    "protocol": "steady" if steady_run else "fixed"}  # fmt: skip
             try:
                 t0 = time.perf_counter()
                 s = jax.block_until_ready(b.reset_async(episodes))
@@ -605,7 +611,7 @@ def mjx_intentional(
                 jax.block_until_ready(b.advance(s, acts, ticks=ticks, every=every))
                 arow["first_step_s"] = time.perf_counter() - t0  # first advance, compile included
                 runs = [
-                    _async_run(b, episodes, batch, steps, ticks, every, rng)
+                    _async_run(b, episodes, batch, steps, ticks, every, rng, steady_run)
                     for _ in range(repeats + 1)
                 ][1:]  # the first, untimed, as for lockstep
                 t, n, sub, calls = sorted(runs, key=lambda r: r[0] / max(r[1], 1))[len(runs) // 2]
@@ -613,7 +619,8 @@ def mjx_intentional(
                             substeps_per_step=sub / max(n, 1), physics_steps_per_s=sub / t,
                             vs_lockstep=(n / t) / row["steps_per_s"] if "steps_per_s" in row
                             else None)  # fmt: skip
-                log(f"  MjxBatch impl={impl} batch={batch:6d} async ticks={ticks} every={every}: "
+                log(f"  MjxBatch impl={impl} batch={batch:6d} async ticks={ticks} every={every} "
+                    f"{arow['protocol']}: "
                     f"{arow['steps_per_s']:10.1f} intentional steps/s (vs lockstep "
                     f"{arow['vs_lockstep'] or float('nan'):.2f}x, {calls} advance calls)")  # fmt: skip
             except Exception as e:  # noqa: BLE001
@@ -764,10 +771,17 @@ def report(paths: list[str]) -> str:
             lines += ["| batch | mode | intentional steps/s | vs lockstep | substeps/step | "
                       "first step s (compile) |", "|---:|---|---:|---:|---:|---:|"]  # fmt: skip
             for x in sorted(
-                v["rows"], key=lambda x: (x["batch"], x.get("mode", ""), x.get("every", 0))
+                v["rows"],
+                key=lambda x: (
+                    x["batch"],
+                    x.get("mode", ""),
+                    x.get("protocol", ""),
+                    x.get("every", 0),
+                ),
             ):
                 mode = ("lockstep" if x.get("mode") != "async"
-                        else f"async, ticks {x['ticks']}, every {x.get('every', 1)}")  # fmt: skip
+                        else f"async, ticks {x['ticks']}, every {x.get('every', 1)}, "
+                        f"{x.get('protocol', 'fixed')}")  # fmt: skip
                 if "error" in x or "skipped" in x:
                     why = x.get("error") or x["skipped"]
                     lines.append(f"| {x['batch']} | {mode} | {why[:160]} | | | |")
@@ -816,6 +830,9 @@ def main() -> None:
                    "iterations per call (0: lockstep only)")  # fmt: skip
     p.add_argument("--int-modes", default="lockstep,async",
                    help="which MjxBatch modes to measure: lockstep (step), async (advance)")  # fmt: skip
+    p.add_argument("--int-steady", action="store_true",
+                   help="also measure async in steady state (the first --int-every value): the "
+                   "batch runs until batch*steps steps are done, as a stream of episodes")  # fmt: skip
     p.add_argument("--int-every", default="4",
                    help="comma-separated: advance begins/finishes sub-actions every N iterations")  # fmt: skip
     p.add_argument("--tag", default="", help="result file suffix: mjx_throughput_TAG.json")
@@ -929,7 +946,7 @@ def main() -> None:
             guarded(result["mjx_intentional"], impl, lambda impl=impl: mjx_intentional(
                 a.kitchen, impl, parse_ints(a.int_batches), a.int_steps, a.repeats,
                 a.int_ticks if "async" in modes else 0, int_every,
-                "lockstep" in modes,
+                "lockstep" in modes, a.int_steady,
             ))  # fmt: skip
     best = max((r.get("steps_per_s", 0.0) for v in result.get("mjx_physics", {}).values()
                 for r in v.get("rows", [])), default=0.0)  # fmt: skip
