@@ -319,14 +319,16 @@ class AsyncState:
         return self.job.stage == READY
 
 
-def _start_job(bank, state: State, ph: Physics, job: Job, action) -> Job:
+def _start_job(bank, state: State, ph: Physics, lp: pl.Loop, pend: pl.Pending, action) -> Job:
+    """A job about to begin the main agent's sub-action of the step from `state` (the loop and
+    pending parts are overwritten when it begins; only their data and model are read)."""
     ep, w0 = state.episode, state.world
     acts = jnp.stack([rules.expert_action(bank, ep, w0), jnp.asarray(action, jnp.int32)])
-    return job.replace(
+    return Job(
         stage=jnp.int32(BEGIN), i=jnp.int32(0), acts=acts, w=w0,
         cond=rules.goal_conditions(ep, w0), forbidden=jnp.int32(-1), done_main=jnp.bool_(False),
         oks=jnp.ones(2, bool), rs=jnp.zeros(2, jnp.float32), ns=jnp.zeros(2, jnp.int32),
-        lp=job.lp.replace(d=ph.data, em=ph.model),
+        lp=lp.replace(d=ph.data, em=ph.model), pend=pend,
     )  # fmt: skip
 
 
@@ -367,24 +369,14 @@ def _idle_job(km_mx, ix, bank, state: State, ph: Physics) -> Job:
                               jnp.int32(0), _caps(ep)[1], jnp.int32(-1))
     )  # fmt: skip
     lp, pend = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
-    # An idle episode is still stepped (masked) with the batch: give it its real scene, not a zero
-    # one with every body at the origin.
-    lp = lp.replace(d=ph.data, em=ph.model)
-    return Job(
-        stage=jnp.int32(READY), i=jnp.int32(0), acts=jnp.zeros(2, jnp.int32), w=state.world,
-        cond=rules.goal_conditions(ep, state.world), forbidden=jnp.int32(-1),
-        done_main=jnp.bool_(False), oks=jnp.ones(2, bool), rs=jnp.zeros(2, jnp.float32),
-        ns=jnp.zeros(2, jnp.int32), lp=lp, pend=pend,
-    )  # fmt: skip
+    # An idle episode is still stepped (masked) with the batch: `_start_job` gives it its real
+    # scene, not a zero one with every body at the origin.
+    return _start_job(bank, state, ph, lp, pend, 0).replace(stage=jnp.int32(READY))
 
 
 def _keep_batch(mask, new, old):
-    """Per-episode select over a batch: leaves have the batch as their leading axis."""
-
-    def pick(x, y):
-        return jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x, y)
-
-    return jax.tree_util.tree_map(pick, new, old)
+    """`planner._keep` per episode of a batch (leaves have the batch as their leading axis)."""
+    return jax.vmap(pl._keep)(mask, new, old)
 
 
 def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every) -> AsyncState:
@@ -402,7 +394,8 @@ def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every
     st, ph, job = s.state, s.physics, s.job
     start = go & (job.stage == READY) & ~(st.terminated | st.truncated)
     stepped = jnp.zeros_like(start)
-    job = _keep_batch(start, vm(functools.partial(_start_job, bank))(st, ph, job, actions), job)
+    new = vm(functools.partial(_start_job, bank))(st, ph, job.lp, job.pend, actions)
+    job = _keep_batch(start, new, job)
 
     def begin(job):
         return _keep_batch(job.stage == BEGIN, vm(functools.partial(_begin, km_mx, ix, bank))(
