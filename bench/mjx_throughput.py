@@ -487,7 +487,8 @@ def _async_pieces(b, s, repeats: int) -> dict:
     from benchmark.mjx import env as E
     from benchmark.mjx import planner as pl
 
-    mx, ix, bank, cfg = b.km.mx, b.km.ix, b.bank, b.config
+    km = b.kitchen_model(s.state.reward.shape[0])
+    mx, ix, bank, cfg = km.mx, km.ix, b.bank, b.config
     ep = s.state.episode
     fns = {
         "begin": (jax.jit(jax.vmap(functools.partial(E._begin, mx, ix, bank))), (ep, s.job)),
@@ -559,7 +560,9 @@ def mjx_intentional(
         try:
             episodes = sample_episodes(batch, [kitchen])
             if not lockstep:
-                raise _NotAsked
+                raise _NotAsked("lockstep not asked for (--int-modes)")
+            if impl == "warp":
+                raise _NotAsked("lockstep needs impl='jax'; Warp runs advance only")
             t0 = time.perf_counter()
             bs = jax.block_until_ready(b.reset(episodes))
             row["first_reset_s"] = time.perf_counter() - t0  # compile included
@@ -588,8 +591,8 @@ def mjx_intentional(
             log(f"  MjxBatch impl={impl} batch={batch:6d}: {row['steps_per_s']:10.1f} intentional "
                 f"steps/s ({row['substeps_per_step']:.0f} substeps/step, first step "
                 f"{row['first_step_s']:.0f} s)")  # fmt: skip
-        except _NotAsked:
-            row["skipped"] = "lockstep not asked for (--int-modes)"
+        except _NotAsked as e:
+            row["skipped"] = str(e)
         except Exception as e:  # noqa: BLE001
             row["error"] = short_error(e)
             log(f"  MjxBatch impl={impl} batch={batch}: {row['error'][:300]}")

@@ -165,7 +165,7 @@ def test_mjx_env_errors(mjx_env):
 
     with pytest.raises(ValueError, match="implementation"):
         MjxEnv([KITCHEN], impl="cuda")
-    with pytest.raises(ValueError, match="impl='jax' only"):
+    with pytest.raises(ValueError, match="need impl='jax'"):
         MjxEnv([KITCHEN], impl="warp")
     state = mjx_env.reset(jax.random.key(0), mjx_env.episode(_episodes()[0]))
     with pytest.raises(ValueError):

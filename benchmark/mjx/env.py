@@ -54,7 +54,7 @@ from benchmark.world.observe import Observation, observe
 from benchmark.world.state import EpisodeArrays, State, World
 
 F, N, G = cat.MAX_FIXTURES, cat.N_SLOTS, config.MAX_GOALS
-IMPLS = ("jax",)  # MuJoCo Warp: raw physics steps only, see KitchenModel
+IMPLS = ("jax", "warp")  # MuJoCo Warp: MjxBatch's reset and asynchronous advance only
 _KEEP_STATES = 64  # recent states whose physics MjxEnv keeps on device
 _STATE_FIELDS = (
     "time",
@@ -82,29 +82,51 @@ class BatchState:
     physics: Physics
 
 
-def check_impl(impl: str) -> None:
-    if impl == "warp":
-        # MJX's Warp path needs a zero Data sized for the whole batch (naconmax) and batches only
-        # the Model fields named in put_model(batch_sizes=...); the planner's per-episode model
-        # fields and masked loop are written for impl="jax". bench/mjx_throughput.py measures raw
-        # physics steps on Warp.
-        raise ValueError(
-            "the MJX backend's planner runs on impl='jax' only; MuJoCo Warp is measured for raw "
-            "physics steps in bench/mjx_throughput.py (docs/performance.md)"
-        )
+def check_impl(impl: str, lockstep: bool = True) -> None:
+    """A clear error for an unknown implementation, or for Warp where lockstep stepping is asked.
+
+    Lockstep stepping (`MjxBatch.step`, `MjxEnv`) runs each sub-action as a `lax.while_loop` under
+    `vmap`; with a batched stop test JAX batches every carried array, including the contact
+    buffers MuJoCo Warp shares across the batch, which its FFI rejects. `advance` steps the batch
+    in a loop of its own (not vmapped), which Warp runs."""
     if impl not in IMPLS:
         raise ValueError(f"unknown MJX implementation {impl!r}; choose one of {IMPLS}")
+    if impl == "warp" and lockstep:
+        raise ValueError(
+            "impl='warp' runs MjxBatch.reset_async / advance only (asynchronous stepping); "
+            "lockstep MjxBatch.step and MjxEnv need impl='jax'"
+        )
+
+
+def warp_sizes(model, batch: int) -> dict:
+    """MuJoCo Warp's buffer sizes for a batch: contacts for the whole batch, constraint rows per
+    world. The cap is the reset settle's (every object down at once), the most contacts a world
+    has; a Warp world has rows only for active equality constraints, as in C."""
+    per_world = P.MJX_RESET_CONTACT_POINTS
+    njmax = 3 * per_world + 6 * int(model.neq) + int(model.nv) + 2 * int(model.njnt)
+    return {"naconmax": int(batch) * per_world, "njmax": njmax}
 
 
 class KitchenModel:
-    """One kitchen on device: the shared `mjx.Model`, its indices and a zero `mjx.Data`."""
+    """One kitchen on device: the shared `mjx.Model`, its indices and a zero `mjx.Data`.
 
-    def __init__(self, kitchen_id: int, impl: str = "jax"):
-        check_impl(impl)
+    MuJoCo Warp sizes its contact buffer for the whole batch, so a Warp kitchen model is made for
+    one batch size (`batch`)."""
+
+    def __init__(self, kitchen_id: int, impl: str = "jax", batch: int | None = None):
+        check_impl(impl, lockstep=False)
         model, index = load_scene(kitchen_id)
         self.kitchen_id, self.impl = int(kitchen_id), impl
         self.model, self.scene_index = model, index
+        self.ix = pl.make_index(model, index)
         self.mx = mjx.put_model(model, impl=impl)
+        if impl == "warp":
+            if batch is None or int(batch) < 1:
+                raise ValueError("a Warp KitchenModel needs its batch size")
+            # Warp has no contact-candidate cap to raise for the reset: one data layout serves.
+            self.mx_reset = self.mx
+            self.d0 = self.d0_reset = mjx.make_data(model, impl="warp", **warp_sizes(model, batch))
+            return
         # The settle after a reset has every object down at once: more contact candidates.
         settle = copy.copy(model)
         for name, value in (("max_geom_pairs", P.MJX_RESET_GEOM_PAIRS),
@@ -112,7 +134,6 @@ class KitchenModel:
             settle.numeric(name).data[:] = value
         self.mx_reset = mjx.put_model(settle, impl=impl)
         self.d0_reset = mjx.make_data(self.mx_reset)
-        self.ix = pl.make_index(model, index)
         self.d0 = mjx.make_data(self.mx)
 
 
@@ -438,7 +459,9 @@ def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every
 
 
 class MjxBatch:
-    """Many episodes of one kitchen on one device: `jit(vmap(reset/step))`."""
+    """Many episodes of one kitchen on one device: `jit(vmap(reset/step))`, and asynchronous
+    `advance`. With `impl="warp"` (MuJoCo Warp) only `reset_async`/`advance` run, and the programs
+    are built per batch size (Warp's contact buffer is sized for the whole batch)."""
 
     def __init__(
         self,
@@ -449,25 +472,25 @@ class MjxBatch:
     ):
         from benchmark.kitchens import load_kitchen
 
+        check_impl(impl, lockstep=False)
+        self.impl = impl
         self.config = config.env_config(env_config, **config_overrides)
         self.kitchen = kitchen if isinstance(kitchen, Kitchen) else load_kitchen(kitchen)
         self.bank = build_bank([self.kitchen])
-        self.km = KitchenModel(int(self.kitchen.seed), impl)
-        mx, ix, cfg = self.km.mx, self.km.ix, self.config
-        reset = functools.partial(reset_episode, self.km, self.bank, cfg=cfg)
-        step = functools.partial(step_episode, mx, ix, self.bank, cfg)
-        self._reset = jax.jit(jax.vmap(lambda ep: BatchState(*reset(ep))))
-        self._step = jax.jit(jax.vmap(lambda bs, a: BatchState(*step(bs.state, bs.physics, a))))
-        idle = jax.vmap(functools.partial(_idle_job, mx, ix, self.bank))
-        self._idle = jax.jit(
-            lambda bs: AsyncState(
-                bs.state,
-                bs.physics,
-                idle(bs.state, bs.physics),
-                jnp.zeros(bs.state.reward.shape, bool),
-            )
-        )
-        self._advance = jax.jit(functools.partial(advance_batch, mx, ix, self.bank, cfg))
+        self._programs: dict[int | None, _Programs] = {}
+        if impl == "jax":  # one model for every batch size (jit retraces per shape)
+            self.km = KitchenModel(int(self.kitchen.seed), impl)
+
+    def kitchen_model(self, batch: int) -> KitchenModel:
+        """The kitchen model the programs for a batch of this size run on."""
+        return self._for(batch).km
+
+    def _for(self, batch: int) -> _Programs:
+        key = None if self.impl == "jax" else int(batch)
+        if key not in self._programs:
+            km = self.km if key is None else KitchenModel(int(self.kitchen.seed), "warp", key)
+            self._programs[key] = _Programs(km, self.bank, self.config)
+        return self._programs[key]
 
     def episodes(self, episodes: Sequence[Episode]) -> EpisodeArrays:
         bad = [e for e in episodes if e.kitchen_id != self.kitchen.seed]
@@ -481,15 +504,17 @@ class MjxBatch:
     def reset(self, episodes: Sequence[Episode] | EpisodeArrays) -> BatchState:
         if not isinstance(episodes, EpisodeArrays):
             episodes = self.episodes(episodes)
-        return self._reset(episodes)
+        return self._for(episodes.row.shape[0]).reset(episodes)
 
     def step(self, bs: BatchState, actions) -> BatchState:
         """Every episode's next intentional step, in lockstep (the batch waits for its slowest)."""
-        return self._step(bs, jnp.asarray(actions, jnp.int32))
+        check_impl(self.impl)
+        return self._for(bs.state.reward.shape[0]).step(bs, jnp.asarray(actions, jnp.int32))
 
     def reset_async(self, episodes: Sequence[Episode] | EpisodeArrays) -> AsyncState:
         """`reset` for `advance`: every episode READY for its first action."""
-        return self._idle(self.reset(episodes))
+        bs = self.reset(episodes)
+        return self._for(bs.state.reward.shape[0]).idle(bs)
 
     def advance(
         self, s: AsyncState, actions, go=None, ticks: int = 16, every: int = 4
@@ -517,7 +542,27 @@ class MjxBatch:
                 f"{np.shape(actions)} and {go.shape}"
             )
         args = (jnp.asarray(actions, jnp.int32), go, jnp.int32(ticks), jnp.int32(every))
-        return self._advance(s, *args)
+        return self._for(n).advance(s, *args)
+
+
+class _Programs:
+    """`MjxBatch`'s jitted programs on one kitchen model."""
+
+    def __init__(self, km: KitchenModel, bank, cfg: config.EnvConfig):
+        self.km = km
+        mx, ix = km.mx, km.ix
+        reset = functools.partial(reset_episode, km, bank, cfg=cfg)
+        step = functools.partial(step_episode, mx, ix, bank, cfg)
+        self.reset = jax.jit(jax.vmap(lambda ep: BatchState(*reset(ep))))
+        self.step = jax.jit(jax.vmap(lambda bs, a: BatchState(*step(bs.state, bs.physics, a))))
+        idle = jax.vmap(functools.partial(_idle_job, mx, ix, bank))
+        self.idle = jax.jit(
+            lambda bs: AsyncState(
+                bs.state, bs.physics, idle(bs.state, bs.physics),
+                jnp.zeros(bs.state.reward.shape, bool),
+            )
+        )  # fmt: skip
+        self.advance = jax.jit(functools.partial(advance_batch, mx, ix, bank, cfg))
 
 
 class MjxEnv(kenv.KitchenSet):

@@ -48,6 +48,10 @@ from benchmark.world.state import EpisodeArrays, World
 F, N, S = cat.MAX_FIXTURES, cat.N_SLOTS, cat.MAX_SPOTS
 CHUNK = 3  # substeps between early-exit tests (as the CPU planner)
 HELPER_CAPABILITY = np.asarray(config.HELPER_CAPABILITY, np.float32)
+try:  # MuJoCo Warp's Data fields shared by the batch (not vmapped); empty without warp-lang
+    from mujoco.mjx.warp.types import DATA_NON_VMAP as _WARP_WHOLE_BATCH
+except ImportError:  # pragma: no cover - an MJX without its Warp types
+    _WARP_WHOLE_BATCH = frozenset()
 
 # Phases of the physics loop.
 END, LIFT, FAIL_SETTLE, SETTLE_MIN, SETTLE, PUSH, DRAWER, PUSH_SETTLE = range(8)
@@ -184,7 +188,22 @@ def scatter(x: jnp.ndarray, idx, vals, mask) -> jnp.ndarray:
 
 
 def _keep(pred, new, old):
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), new, old)
+    """`new` where `pred`, else `old`, leaf by leaf. A MuJoCo Warp `Data` holds some fields for
+    the whole batch (contacts, sizes: `_WARP_WHOLE_BATCH`); those are not per-episode state and
+    are taken from `new` as they are, so they stay unbatched (as `mjx.Data.where` does)."""
+
+    def pick(path, x, y):
+        if _whole_batch(path):
+            return x
+        return jnp.where(pred, x, y)
+
+    return jax.tree_util.tree_map_with_path(pick, new, old)
+
+
+def _whole_batch(path) -> bool:
+    if len(path) < 2 or getattr(path[-2], "name", None) != "_impl":
+        return False
+    return getattr(path[-1], "name", None) in _WARP_WHOLE_BATCH
 
 
 def obj_pos(d: mjx.Data, ix: Index, t) -> jnp.ndarray:
@@ -548,7 +567,7 @@ def plan_begin(
                  when=placed)  # fmt: skip
 
     # Open/Close/ToggleOn/Off: push with capability x maximum against the friction loss.
-    d = jax.tree_util.tree_map(lambda x, y: jnp.where(push, x, y), engage_interlocks(d, ix), d)
+    d = _keep(push, engage_interlocks(d, ix), d)
     drawer = door_verb & (ix.door_kind[tf] == 2)
     dof = jnp.where(door_verb, ix.door_d[tf], ix.switch_d[tf])
     qadr = jnp.where(door_verb, ix.door_q[tf], ix.switch_q[tf])
