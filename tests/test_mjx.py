@@ -249,3 +249,48 @@ def test_async_batch_plays_each_episode_as_lockstep(mjx_env):
         assert float(s.state.reward[i]) == pytest.approx(float(single.reward), abs=1e-5)
         qpos = mjx_env._physics[int(single.info["physics_token"])].data.qpos
         np.testing.assert_allclose(np.asarray(s.physics.data.qpos)[i], qpos, atol=1e-4)
+
+
+@pytest.mark.slow
+def test_warp_batch_reaches_the_same_outcomes(mjx_env):
+    """`MjxBatch(impl="warp")` (MuJoCo Warp, here on the CPU) plays the episodes through `advance`
+    to the same symbolic outcomes as the JAX planner on `impl="jax"` (`MjxEnv`): same actions,
+    successes and worlds, bodies within 2 cm. Warp's solver differs from MJX's, so a settle may
+    end some chunks earlier or later and positions are not bit-equal."""
+    pytest.importorskip("warp", reason="needs warp-lang: pip install -e '.[warp]'")
+    from benchmark.mjx import planner as pl
+    from benchmark.mjx.env import MjxBatch
+
+    eps, n_steps = _episodes(), 4
+    singles = [mjx_env.reset(jax.random.key(0), mjx_env.episode(e)) for e in eps]
+    want = [[] for _ in eps]
+    for k in range(n_steps):
+        singles = [mjx_env.step(st, _valid_action(st.obs.action_mask, i, k))
+                   for i, st in enumerate(singles)]  # fmt: skip
+        for i, st in enumerate(singles):
+            want[i].append(st)
+    batch = MjxBatch(KITCHEN, impl="warp")
+    with pytest.raises(ValueError, match="need impl='jax'"):
+        batch.step(batch.reset(eps), np.zeros(len(eps), np.int32))
+    s = batch.reset_async(eps)
+    count = np.zeros(len(eps), int)
+    while (count < n_steps).any():
+        go = np.asarray(s.ready) & (count < n_steps)
+        mask = np.asarray(s.state.obs.action_mask)
+        acts = np.array([_valid_action(mask[i], i, count[i]) for i in range(len(eps))], np.int32)
+        s = batch.advance(s, acts, go=go, ticks=16)
+        for i in np.flatnonzero(np.asarray(s.stepped)):
+            single = want[i][count[i]]
+            for key in ("main_action", "main_success", "helper_success"):
+                assert np.asarray(s.state.info[key])[i] == np.asarray(single.info[key]), key
+            n, m = int(s.state.info["substeps"][i]), int(single.info["substeps"])
+            assert (n > 0) == (m > 0) and abs(n - m) <= max(2 * pl.CHUNK, m // 3), (n, m)
+            for name in ("parent", "spot", "held", "is_open", "is_on", "agent_cell"):
+                np.testing.assert_array_equal(
+                    np.asarray(getattr(s.state.world, name))[i],
+                    np.asarray(getattr(single.world, name)), err_msg=name,
+                )  # fmt: skip
+        count += np.asarray(s.stepped)
+    for i, single in enumerate(singles):
+        qpos = mjx_env._physics[int(single.info["physics_token"])].data.qpos
+        np.testing.assert_allclose(np.asarray(s.physics.data.qpos)[i], qpos, atol=0.02)
