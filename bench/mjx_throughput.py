@@ -521,7 +521,7 @@ class _NotAsked(Exception):
 
 def mjx_intentional(
     kitchen, impl, batches, steps, repeats, ticks: int = 0, everys=(4,), lockstep: bool = True,
-    steady: bool = False,
+    steady: bool = False, fixed: bool = True,
 ) -> dict:  # fmt: skip
     """Intentional steps/s of `MjxBatch`: lockstep (bs = b.reset(episodes); bs = b.step(bs,
     actions)) and, with `ticks` > 0, asynchronous (`b.advance(s, actions, ticks=ticks,
@@ -599,7 +599,8 @@ def mjx_intentional(
             out["rows"].append(row)
             break
         out["rows"].append(row)
-        asked = [(e, False) for e in everys] + ([(everys[0], True)] if steady and everys else [])
+        asked = [(e, False) for e in everys] if fixed else []
+        asked += [(everys[0], True)] if steady and everys else []
         for every, steady_run in asked if ticks > 0 else ():
             if over_budget():
                 break
@@ -836,6 +837,8 @@ def main() -> None:
     p.add_argument("--int-steady", action="store_true",
                    help="also measure async in steady state (the first --int-every value): the "
                    "batch runs until batch*steps steps are done, as a stream of episodes")  # fmt: skip
+    p.add_argument("--int-no-fixed", action="store_true",
+                   help="with --int-steady: skip async's fixed-work protocol (a short device call)")  # fmt: skip
     p.add_argument("--int-every", default="4",
                    help="comma-separated: advance begins/finishes sub-actions every N iterations")  # fmt: skip
     p.add_argument("--tag", default="", help="result file suffix: mjx_throughput_TAG.json")
@@ -856,6 +859,8 @@ def main() -> None:
     modes = set(a.int_modes.split(","))
     if not modes <= {"lockstep", "async"}:
         p.error(f"--int-modes takes lockstep and/or async, got {a.int_modes!r}")
+    if a.int_no_fixed and not a.int_steady:
+        p.error("--int-no-fixed needs --int-steady (else no asynchronous protocol is left)")
     if a.repeats < 1 or a.int_ticks < 0 or min(int_every, default=1) < 1:
         p.error("--repeats and --int-every must be at least 1, --int-ticks at least 0")
     if a.report:
@@ -949,7 +954,7 @@ def main() -> None:
             guarded(result["mjx_intentional"], impl, lambda impl=impl: mjx_intentional(
                 a.kitchen, impl, parse_ints(a.int_batches), a.int_steps, a.repeats,
                 a.int_ticks if "async" in modes else 0, int_every,
-                "lockstep" in modes, a.int_steady,
+                "lockstep" in modes, a.int_steady, not a.int_no_fixed,
             ))  # fmt: skip
     best = max((r.get("steps_per_s", 0.0) for v in result.get("mjx_physics", {}).values()
                 for r in v.get("rows", [])), default=0.0)  # fmt: skip

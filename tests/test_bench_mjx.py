@@ -96,3 +96,17 @@ def test_episode_sampling_needs_no_dm_env():
                          timeout=120)  # fmt: skip
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.strip().splitlines()[-1] == "3"
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--int-no-fixed"], "--int-no-fixed needs --int-steady"),
+        (["--int-modes", "sideways"], "--int-modes takes lockstep and/or async"),
+        (["--int-every", "x"], "comma-separated integers"),
+    ],
+)
+def test_bad_arguments_are_refused_before_any_work(args, message):
+    run = subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60)  # fmt: skip
+    assert run.returncode == 2 and message in run.stderr, run.stderr[-500:]
