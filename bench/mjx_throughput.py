@@ -498,7 +498,7 @@ def _async_pieces(b, s, repeats: int) -> dict:
         ),  # fmt: skip
         "finish": (
             jax.jit(jax.vmap(functools.partial(E._finish, mx, ix, bank, cfg))),
-            (s.state, s.physics, s.job),
+            (s.state, s.job),
         ),  # fmt: skip
     }
     out = {}

@@ -110,3 +110,22 @@ def test_bad_arguments_are_refused_before_any_work(args, message):
     run = subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)  # fmt: skip
     assert run.returncode == 2 and message in run.stderr, run.stderr[-500:]
+
+
+@pytest.mark.slow
+def test_memory_bench_sees_the_donated_state(tmp_path):
+    """bench/mjx_memory.py: donating the state lets `advance`'s output reuse its buffers."""
+    args = [sys.executable, str(ROOT / "bench" / "mjx_memory.py"), "--batch", "2", "--impls",
+            "jax", "--tag", "pytest"]  # fmt: skip
+    result = ROOT / "bench" / "results" / "mjx_memory_pytest.json"
+    try:
+        run = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=900)
+        assert run.returncode == 0, run.stderr[-2000:]
+        last = json.loads(run.stdout.strip().splitlines()[-1])
+    finally:
+        result.unlink(missing_ok=True)
+    row = last["rows"][0]
+    state = row["state_kb_per_episode"] * 1e3 * row["batch"]
+    assert row["donated"]["aliased"] == pytest.approx(state, rel=0.01)
+    assert row["not_donated"]["aliased"] == 0
+    assert last["value"] < last["baseline"]

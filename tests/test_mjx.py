@@ -226,7 +226,8 @@ def test_async_batch_plays_each_episode_as_lockstep(mjx_env):
         go = np.asarray(s.ready) & ~inflight & (count < n_steps)
         mask = np.asarray(s.state.obs.action_mask)
         acts = np.array([_valid_action(mask[i], i, count[i]) for i in range(len(eps))], np.int32)
-        s = batch.advance(s, acts, go=go, ticks=4)
+        prev, s = s, batch.advance(s, acts, go=go, ticks=4)
+        assert prev.job.stage.is_deleted()  # the state is donated to the new one
         calls += 1
         inflight |= go
         partial |= bool(inflight.any() and not np.asarray(s.ready)[inflight].all())

@@ -328,10 +328,17 @@ class Job:
 
 @struct.dataclass
 class AsyncState:
+    """An asynchronous batch. Each episode's physics lives in its job only (one copy of the MJX
+    data per episode: at batch 16384 on Warp a second copy did not fit, docs/performance.md)."""
+
     state: State  # the latest finished intentional step's state (what the helper observes)
-    physics: Physics
-    job: Job
+    job: Job  # its physics: the latest when READY, the current sub-action's otherwise
     stepped: jnp.ndarray  # bool [B]: the episode's intentional step ended in the last call
+
+    @property
+    def physics(self) -> Physics:
+        """The episodes' physics: after their latest step when READY, mid-step otherwise."""
+        return Physics(data=self.job.lp.d, model=self.job.lp.em)
 
     @property
     def ready(self) -> jnp.ndarray:
@@ -360,7 +367,7 @@ def _begin(km_mx, ix, bank, ep: EpisodeArrays, job: Job) -> Job:
     return job.replace(lp=lp, pend=pend, stage=jnp.int32(PHYS))
 
 
-def _finish(km_mx, ix, bank, cfg, state: State, ph: Physics, job: Job):
+def _finish(km_mx, ix, bank, cfg, state: State, job: Job):
     ep, i = state.episode, job.i
     out = pl.plan_finish(km_mx, ix, ep, job.lp, job.pend)
     # `_after_sub_action` restores the pre-sub-action (world, data, model) only for a skipped
@@ -378,8 +385,10 @@ def _finish(km_mx, ix, bank, cfg, state: State, ph: Physics, job: Job):
         forbidden=forbidden, done_main=done_main, oks=oks, rs=rs, ns=ns,
         lp=job.lp.replace(d=d1, em=em1),
     )  # fmt: skip
-    new_state, new_ph = _end_step(ix, bank, cfg, state, ph, w1, d1, em1, oks, rs, ns, job.acts[0])
-    return pl._keep(more, (state, ph), (new_state, new_ph)), job
+    # A started episode has not ended, so `_end_step` keeps nothing of the old physics here.
+    ph = Physics(data=job.lp.d, model=job.lp.em)
+    new_state, _ = _end_step(ix, bank, cfg, state, ph, w1, d1, em1, oks, rs, ns, job.acts[0])
+    return pl._keep(more, state, new_state), job
 
 
 def _idle_job(km_mx, ix, bank, state: State, ph: Physics) -> Job:
@@ -412,10 +421,10 @@ def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every
     for them. On the CPU they cost about a sixth of a physics iteration and `every` matters
     little; on the GPU it is to be measured (docs/performance.md)."""
     vm = jax.vmap
-    st, ph, job = s.state, s.physics, s.job
+    st, job = s.state, s.job
     start = go & (job.stage == READY) & ~(st.terminated | st.truncated)
     stepped = jnp.zeros_like(start)
-    new = vm(functools.partial(_start_job, bank))(st, ph, job.lp, job.pend, actions)
+    new = vm(functools.partial(_start_job, bank))(st, s.physics, job.lp, job.pend, actions)
     job = _keep_batch(start, new, job)
 
     def begin(job):
@@ -429,33 +438,31 @@ def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every
         )
 
     def finish(args):
-        st, ph, job, stepped = args
-        new = vm(functools.partial(_finish, km_mx, ix, bank, cfg))(st, ph, job)
+        st, job, stepped = args
+        nst, njob = vm(functools.partial(_finish, km_mx, ix, bank, cfg))(st, job)
         fin = job.stage == FINISH
-        (nst, nph), njob = new
         stepped = stepped | (fin & (njob.stage == READY))  # the intentional step ended
-        return (_keep_batch(fin, nst, st), _keep_batch(fin, nph, ph), _keep_batch(fin, njob, job),
-                stepped)  # fmt: skip
+        return _keep_batch(fin, nst, st), _keep_batch(fin, njob, job), stepped
 
     def body(carry):
-        k, st, ph, job, stepped = carry
+        k, st, job, stepped = carry
         running = (job.stage == PHYS) & (job.lp.phase != pl.END)
         serve = (k % every == 0) | ~jnp.any(running)
         fin = serve & jnp.any(job.stage == FINISH)
-        st, ph, job, stepped = jax.lax.cond(fin, finish, lambda a: a, (st, ph, job, stepped))
+        st, job, stepped = jax.lax.cond(fin, finish, lambda a: a, (st, job, stepped))
         job = jax.lax.cond(serve & jnp.any(job.stage == BEGIN), begin, lambda j: j, job)
         running = (job.stage == PHYS) & (job.lp.phase != pl.END)
         job = jax.lax.cond(jnp.any(running), physics, lambda j: j, job)
         done = (job.stage == PHYS) & (job.lp.phase == pl.END)
         job = job.replace(stage=jnp.where(done, FINISH, job.stage).astype(jnp.int32))
-        return k + 1, st, ph, job, stepped
+        return k + 1, st, job, stepped
 
     def cond(carry):
-        k, _, _, job, _ = carry
+        k, _, job, _ = carry
         return (k < ticks) & jnp.any(job.stage != READY)
 
-    _, st, ph, job, stepped = jax.lax.while_loop(cond, body, (jnp.int32(0), st, ph, job, stepped))
-    return AsyncState(state=st, physics=ph, job=job, stepped=stepped)
+    _, st, job, stepped = jax.lax.while_loop(cond, body, (jnp.int32(0), st, job, stepped))
+    return AsyncState(state=st, job=job, stepped=stepped)
 
 
 class MjxBatch:
@@ -529,7 +536,10 @@ class MjxBatch:
         same; only the batch no longer waits for its slowest episode (bench/mjx_lockstep.py).
         Unlike `step`, an ended episode (terminated or truncated) is not stepped at all: it stays
         READY with its last state. `s.stepped` marks the episodes whose step ended in this call:
-        their `s.state` (observation, reward, info) is new."""
+        their `s.state` (observation, reward, info) is new.
+
+        `s` is consumed: its buffers are donated to the returned state (so a large batch needs
+        one copy of its state, not two). Read what you need from `s` before the call."""
         if not isinstance(s, AsyncState):
             raise TypeError(f"advance takes the AsyncState of reset_async, got {type(s).__name__}")
         if int(ticks) < 1 or int(every) < 1:
@@ -558,11 +568,13 @@ class _Programs:
         idle = jax.vmap(functools.partial(_idle_job, mx, ix, bank))
         self.idle = jax.jit(
             lambda bs: AsyncState(
-                bs.state, bs.physics, idle(bs.state, bs.physics),
-                jnp.zeros(bs.state.reward.shape, bool),
+                bs.state, idle(bs.state, bs.physics), jnp.zeros(bs.state.reward.shape, bool)
             )
         )  # fmt: skip
-        self.advance = jax.jit(functools.partial(advance_batch, mx, ix, bank, cfg))
+        # The state is donated: its buffers are reused for the new one (half the memory).
+        self.advance = jax.jit(
+            functools.partial(advance_batch, mx, ix, bank, cfg), donate_argnums=0
+        )
 
 
 class MjxEnv(kenv.KitchenSet):
