@@ -419,7 +419,7 @@ def advance_batch(km_mx, ix, bank, cfg, s: AsyncState, actions, go, ticks, every
     at a large batch they would run at almost every iteration. They are served every `every`
     iterations (and whenever no episode has physics to run); an episode waits at most that long
     for them. On the CPU they cost about a sixth of a physics iteration and `every` matters
-    little; on the GPU it is to be measured (docs/performance.md)."""
+    little; on the GPU only `every=4` has been measured (docs/performance.md)."""
     vm = jax.vmap
     st, job = s.state, s.job
     start = go & (job.stage == READY) & ~(st.terminated | st.truncated)
