@@ -16,7 +16,7 @@ for tarball in .wl0/mujoco.tar.xz .wl1/mujoco.tar.xz .wlx/intro.tar.xz .wl3/warp
   fi
 done
 for part in .wl1/warp.so.xz.p1 .wl2/warp.so.xz.p2 .wl3/warp.so.xz.p3; do
-  [ -f "$part" ] && cp -n "$part" /tmp/parts/
+  [ -f "$part" ] && [ ! -f "/tmp/parts/$(basename "$part")" ] && cp "$part" /tmp/parts/
 done
 if [ -d "$site/warp" ] && [ ! -f "$site/warp/bin/warp.so" ] \
   && [ -f /tmp/parts/warp.so.xz.p1 ] && [ -f /tmp/parts/warp.so.xz.p2 ] \

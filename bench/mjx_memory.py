@@ -49,8 +49,8 @@ def measure(kitchen: int, impl: str, batch: int) -> dict:
     state_bytes = sum(x.nbytes for x in jax.tree_util.tree_leaves(s))
     km = b.kitchen_model(batch)
     args = (s, jnp.zeros(batch, jnp.int32), s.ready, jnp.int32(16), jnp.int32(4))
+    donated = peak(b._for(batch).advance.lower(*args).compile())  # the program MjxBatch runs
     fn = functools.partial(advance_batch, km.mx, km.ix, b.bank, b.config)
-    donated = peak(jax.jit(fn, donate_argnums=0).lower(*args).compile())
     kept = peak(jax.jit(fn).lower(*args).compile())
     return {
         "impl": impl,
