@@ -119,14 +119,16 @@ class KitchenModel:
         self.kitchen_id, self.impl = int(kitchen_id), impl
         self.model, self.scene_index = model, index
         self.ix = pl.make_index(model, index)
-        self.mx = mjx.put_model(model, impl=impl)
         if impl == "warp":
             if batch is None or int(batch) < 1:
                 raise ValueError("a Warp KitchenModel needs its batch size")
+            self.model = model = copy.copy(model)  # Warp runs every solver iteration allowed
+            model.opt.iterations = P.WARP_SOLVER_ITERATIONS
             # Warp has no contact-candidate cap to raise for the reset: one data layout serves.
-            self.mx_reset = self.mx
+            self.mx = self.mx_reset = mjx.put_model(model, impl=impl)
             self.d0 = self.d0_reset = mjx.make_data(model, impl="warp", **warp_sizes(model, batch))
             return
+        self.mx = mjx.put_model(model, impl=impl)
         # The settle after a reset has every object down at once: more contact candidates.
         settle = copy.copy(model)
         for name, value in (("max_geom_pairs", P.MJX_RESET_GEOM_PAIRS),

@@ -1,0 +1,219 @@
+"""How many Newton iterations the kitchens need, and what MuJoCo Warp's solver cap saves.
+
+    python bench/solver_iterations.py [--kitchen 20] [--episodes 12] [--steps 15]
+        [--impls warp] [--batch 16] [--cap 16] [--chunk 5] [--target-s 2] [--tag TAG]
+
+Under JAX, MuJoCo Warp cannot use CUDA graph conditionals, so its solver launches all
+`opt.iterations` iterations every substep, converged or not (mujoco_warp's `solver.py`); the
+scene's cap is MuJoCo's default 100. This script measures
+
+* **what the kitchens need**: the C engine's Newton iterations per substep (`MjData.solver_niter`)
+  over every substep of `PhysicsEnv` episodes with a random valid helper (the planner's real
+  substeps: reach, grasp, lift, carry, place, doors, settles);
+* **what MuJoCo Warp's solver does** on the recorded reset states with the hands driven (the
+  `moving` load of `bench/mjx_throughput.py`): its `solver_niter` per world and substep
+  (`impl="jax"` does not count them);
+* **what the cap saves**: physics steps/s of `jit(vmap(mjx.step))` with the scene's cap (the
+  baseline, same run) and with `--cap` (`benchmark.physics.params.WARP_SOLVER_ITERATIONS` by
+  default, what the Warp kitchen model uses).
+
+The last stdout line is the result object (`bench/common.py`): for the first implementation that
+runs, ``value`` the capped physics steps/s and ``baseline`` the uncapped; where none runs (no
+warp-lang), ``value`` the C engine's most iterations in a substep and ``baseline`` the cap.
+Saved as ``bench/results/solver_iterations[_TAG].json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import copy
+import shlex
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
+
+import numpy as np  # noqa: E402
+
+
+def histogram(counts: collections.Counter) -> dict:
+    """Counts per iteration number, with the share at or below each and the maximum."""
+    total = sum(counts.values())
+    out, seen = {}, 0
+    for k in sorted(counts):
+        seen += counts[k]
+        out[str(k)] = {"substeps": counts[k], "share_at_most": seen / total}
+    return {"substeps": total, "max": max(counts) if counts else None, "by_iterations": out}
+
+
+def c_iterations(kitchen: int, episodes: int, steps: int) -> dict:
+    """Newton iterations of every C substep the physics backend's planner takes."""
+    import jax
+    import mujoco
+
+    import benchmark.physics.planner as planner
+    from bench.mjx_throughput import _random_actions
+    from benchmark.physics.env import PhysicsEnv
+    from benchmark.physics.parity import sample_episodes
+
+    counts: collections.Counter = collections.Counter()
+    step = mujoco.mj_step
+
+    def counted(m, d, nstep=1):  # one substep at a time, so each substep's count is read
+        for _ in range(nstep):
+            step(m, d, 1)
+            counts[int(d.solver_niter[0])] += 1
+
+    env, rng, n = PhysicsEnv([kitchen]), np.random.default_rng(0), 0
+    planner.mujoco.mj_step = counted
+    try:
+        for e in sample_episodes(episodes, [kitchen]):
+            s = env.reset(jax.random.key(0), env.episode(e))
+            for _ in range(steps):
+                if bool(s.terminated) or bool(s.truncated):
+                    break
+                s = env.step(s, int(_random_actions(rng, np.asarray(s.obs.action_mask))[0]))
+                n += 1
+    finally:
+        planner.mujoco.mj_step = step
+    return {"episodes": episodes, "intentional_steps": n, **histogram(counts)}
+
+
+def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, target_s: float,
+               sizes: dict) -> dict:  # fmt: skip
+    """Physics steps/s and solver iterations of jit(vmap(mjx.step)) under each solver cap."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    from bench.mjx_throughput import calls_for, log, mjx_batch_data
+
+    vstep = jax.vmap(mjx.step, in_axes=(None, 0))
+
+    def chunk_fn(m, d):
+        def one(d, _):
+            d = vstep(m, d)
+            # impl="jax" does not count its iterations (its `while_loop` stops at convergence)
+            return d, d._impl.solver_niter if impl == "warp" else jnp.zeros_like(d.time, int)
+
+        return jax.lax.scan(one, d, None, length=chunk)
+
+    run = jax.jit(chunk_fn)
+    rows, first_qpos, calls = [], None, 1
+    for cap in caps:
+        m = copy.copy(model)
+        m.opt.iterations = cap
+        mx = mjx.put_model(m, impl=impl)
+        d0 = jax.block_until_ready(mjx_batch_data(m, st, impl, batch, sizes))
+        t0 = time.perf_counter()
+        compiled = run.lower(mx, d0).compile()
+        compile_s = time.perf_counter() - t0
+        d, niter = jax.block_until_ready(compiled(mx, d0))  # warm-up
+        if not rows:  # every cap runs as many calls as the first (the scene's) fills target_s
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(mx, d))
+            calls = calls_for(target_s, 2000)(time.perf_counter() - t0)
+        counts: collections.Counter = collections.Counter()
+        d, t = d0, 0.0
+        for _ in range(calls):  # the same trajectory from the same states for every cap
+            t0 = time.perf_counter()
+            d, niter = jax.block_until_ready(compiled(mx, d))
+            t += time.perf_counter() - t0
+            counts.update(np.asarray(niter).ravel().tolist())
+        row = {"cap": cap, "batch": batch, "chunk": chunk, "calls": calls, "seconds": t,
+               "compile_s": compile_s, "steps_per_s": batch * chunk * calls / t,
+               "ms_per_step": 1e3 * t / (calls * chunk),
+               "finite": bool(np.isfinite(np.asarray(d.qpos)).all())}  # fmt: skip
+        qpos = np.asarray(d.qpos)
+        if first_qpos is None:
+            first_qpos = qpos
+        else:  # where the bodies end up (m, rad, quaternion parts) against the first cap's run
+            row["max_qpos_difference"] = float(np.abs(qpos - first_qpos).max())
+        if impl == "warp":
+            row["at_cap"] = counts.get(cap, 0) / max(sum(counts.values()), 1)
+            row["solver"] = histogram(counts)
+        else:
+            row["solver"] = "not reported: impl='jax' does not count its solver iterations"
+        log(f"  impl={impl} batch={batch} cap={cap:3d}: {row['steps_per_s']:10.1f} physics steps/s "
+            f"({row['ms_per_step']:.1f} ms per batched step)"
+            + (f", most iterations {row['solver']['max']}, at the cap {row['at_cap']:.4f}"
+               if impl == "warp" else "")
+            + (f", qpos within {row['max_qpos_difference']:.2g} of the first cap's"
+               if rows else ""))  # fmt: skip
+        rows.append(row)
+    return {"rows": rows}
+
+
+def main(argv: list[str] | None = None) -> None:
+    from benchmark.physics import params as P
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--kitchen", type=int, default=20)
+    p.add_argument("--episodes", type=int, default=12, help="C episodes for the histogram")
+    p.add_argument("--steps", type=int, default=15, help="intentional steps per C episode")
+    p.add_argument("--impls", default="warp", help="MJX implementations to time (jax,warp; "
+                   "'' for none)")  # fmt: skip
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--cap", type=int, default=P.WARP_SOLVER_ITERATIONS)
+    p.add_argument("--chunk", type=int, default=5, help="substeps per jitted call")
+    p.add_argument("--target-s", type=float, default=2.0, help="seconds of timed calls per cap")
+    p.add_argument("--tag", default="")
+    a = p.parse_args(argv)
+    for name in ("episodes", "steps", "batch", "cap", "chunk"):
+        if getattr(a, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be at least 1")
+    impls = [i for i in a.impls.split(",") if i]
+    if bad := sorted(set(impls) - {"jax", "warp"}):
+        p.error(f"unknown --impls {','.join(bad)}; use jax and/or warp")
+
+    from bench.common import emit
+    from bench.mjx_throughput import contact_sizes, load_states, log, mjx_available, short_error
+    from benchmark.jaxcache import enable_compilation_cache
+    from benchmark.mjx.scene import load_scene
+
+    enable_compilation_cache()
+    t_start = time.perf_counter()
+    model, _ = load_scene(a.kitchen)
+    result: dict = {"kitchen": a.kitchen, "scene_cap": int(model.opt.iterations), "cap": a.cap,
+                    "tolerance": float(model.opt.tolerance)}  # fmt: skip
+    log(f"C engine, kitchen {a.kitchen}: {a.episodes} episodes x {a.steps} intentional steps")
+    result["c"] = c_iterations(a.kitchen, a.episodes, a.steps)
+    log(f"  {result['c']['substeps']} substeps, most Newton iterations {result['c']['max']}")
+    result["mjx"] = {}
+    if impls:
+        st = load_states(a.kitchen, "moving")
+        sizes = contact_sizes(model, st, nstep=20)
+        sizes = {"nacon_per_world": max(16, 2 * sizes["max_ncon"]),
+                 "njmax": max(64, 2 * sizes["max_nefc"])}  # fmt: skip
+        for impl in impls:
+            why = mjx_available(impl)
+            if why:
+                result["mjx"][impl] = {"skipped": why}
+                log(f"  impl={impl}: skipped ({why})")
+                continue
+            try:
+                result["mjx"][impl] = mjx_capped(model, st, impl, a.batch,
+                                                 [int(model.opt.iterations), a.cap], a.chunk,
+                                                 a.target_s, sizes)  # fmt: skip
+            except Exception as e:  # noqa: BLE001 -- out of memory or unsupported: keep the rest
+                result["mjx"][impl] = {"error": short_error(e)}
+                log(f"  impl={impl}: {result['mjx'][impl]['error'][:300]}")
+    result["command"] = "python " + " ".join(shlex.quote(x) for x in sys.argv)
+    result["elapsed_s"] = time.perf_counter() - t_start
+    name = "solver_iterations" + (f"_{a.tag}" if a.tag else "")
+    timed = [(i, v["rows"]) for i, v in result["mjx"].items() if v.get("rows")]
+    if timed:
+        impl, (full, capped) = timed[0]
+        emit(name, f"MJX impl={impl} physics steps/s with the solver capped at {a.cap} "
+             f"iterations (baseline: the scene's {full['cap']}), batch {a.batch}",
+             round(capped["steps_per_s"], 1), "physics steps/s", round(full["steps_per_s"], 1),
+             **result)  # fmt: skip
+    else:
+        emit(name, "C Newton iterations per substep, most over the episodes (baseline: the cap)",
+             result["c"]["max"], "iterations", a.cap, **result)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
