@@ -129,3 +129,56 @@ def test_memory_bench_sees_the_donated_state(tmp_path):
     assert row["donated"]["aliased"] == pytest.approx(state, rel=0.01)
     assert row["not_donated"]["aliased"] == 0
     assert last["value"] < last["baseline"]
+
+
+SOLVER = ROOT / "bench" / "solver_iterations.py"
+
+
+def test_the_warp_solver_cap_is_above_what_the_c_engine_needs():
+    """Every C substep of a played episode converges within the Warp kitchen model's solver cap
+    (MuJoCo Warp under JAX runs every iteration it is allowed, so the cap is set tight)."""
+    sys.path.insert(0, str(ROOT))
+    from bench.solver_iterations import c_iterations
+    from benchmark.physics import params as P
+
+    got = c_iterations(20, episodes=2, steps=4)
+    assert got["substeps"] > 50 and got["intentional_steps"] >= 4
+    assert 1 <= got["max"] < P.WARP_SOLVER_ITERATIONS
+    shares = [v["share_at_most"] for v in got["by_iterations"].values()]
+    assert shares == sorted(shares) and shares[-1] == pytest.approx(1.0)
+
+
+def test_solver_bench_without_mjx_reports_the_c_engine(tmp_path):
+    args = [sys.executable, str(SOLVER), "--impls", "", "--episodes", "1", "--steps", "2",
+            "--tag", "pytest"]  # fmt: skip
+    result = ROOT / "bench" / "results" / "solver_iterations_pytest.json"
+    try:
+        run = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr[-2000:]
+        last = json.loads(run.stdout.strip().splitlines()[-1])
+        assert json.loads(result.read_text()) == last
+    finally:
+        result.unlink(missing_ok=True)
+    assert last["unit"] == "iterations" and last["value"] == last["c"]["max"]
+    assert last["baseline"] == last["cap"] and last["mjx"] == {}
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [(["--batch", "0"], "--batch must be at least 1"), (["--impls", "cuda"], "unknown --impls")],
+)
+def test_solver_bench_refuses_bad_arguments(args, message):
+    run = subprocess.run([sys.executable, str(SOLVER), *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60)  # fmt: skip
+    assert run.returncode == 2 and message in run.stderr, run.stderr[-500:]
+
+
+def test_the_warp_kitchen_model_carries_the_cap():
+    pytest.importorskip("warp", reason="needs warp-lang: pip install -e '.[warp]'")
+    from benchmark.mjx.env import KitchenModel
+    from benchmark.mjx.scene import load_scene
+    from benchmark.physics import params as P
+
+    km = KitchenModel(20, "warp", batch=2)
+    assert km.mx.opt.iterations == P.WARP_SOLVER_ITERATIONS == km.model.opt.iterations
+    assert load_scene(20)[0].opt.iterations == 100  # the shared C scene keeps MuJoCo's default
