@@ -1,7 +1,7 @@
 """How many Newton iterations the kitchens need, and what MuJoCo Warp's solver cap saves.
 
     python bench/solver_iterations.py [--kitchen 20] [--episodes 12] [--steps 15]
-        [--impls warp] [--batch 16] [--cap 16] [--chunk 5] [--target-s 2] [--tag TAG]
+        [--impls warp] [--batch 16] [--cap 16] [--chunk 5] [--target-s 6] [--tag TAG]
 
 Under JAX, MuJoCo Warp cannot use CUDA graph conditionals, so its solver launches all
 `opt.iterations` iterations every substep, converged or not (mujoco_warp's `solver.py`); the
@@ -15,7 +15,8 @@ scene's cap is MuJoCo's default 100. This script measures
   (`impl="jax"` does not count them);
 * **what the cap saves**: physics steps/s of `jit(vmap(mjx.step))` with the scene's cap (the
   baseline, same run) and with `--cap` (`benchmark.physics.params.WARP_SOLVER_ITERATIONS` by
-  default, what the Warp kitchen model uses).
+  default, what the Warp kitchen model uses), and on the CPU MuJoCo Warp's kernel launches per
+  step under each cap.
 
 The last stdout line is the result object (`bench/common.py`): for the first implementation that
 runs, ``value`` the capped physics steps/s and ``baseline`` the uncapped; where none runs (no
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import copy
 import shlex
 import sys
@@ -81,6 +83,37 @@ def c_iterations(kitchen: int, episodes: int, steps: int) -> dict:
     return {"episodes": episodes, "intentional_steps": n, **histogram(counts)}
 
 
+@contextlib.contextmanager
+def launches_counted(impl: str):
+    """Count MuJoCo Warp's kernel launches while the block runs, on the CPU only: there Warp runs
+    its Python launches at every call (MJX's graph mode `JAX`), while on a GPU it replays a
+    captured CUDA graph and Python sees none of them."""
+    import jax
+
+    counts: collections.Counter = collections.Counter()
+    if impl != "warp" or jax.default_backend() != "cpu":
+        yield counts
+        return
+    import warp as wp
+
+    saved = {name: getattr(wp, name) for name in ("launch", "launch_tiled") if hasattr(wp, name)}
+
+    def counting(name, launch):
+        def counted(kernel, *args, **kwargs):
+            counts[name] += 1
+            return launch(kernel, *args, **kwargs)
+
+        return counted
+
+    for name, launch in saved.items():
+        setattr(wp, name, counting(name, launch))
+    try:
+        yield counts
+    finally:
+        for name, launch in saved.items():
+            setattr(wp, name, launch)
+
+
 def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, target_s: float,
                sizes: dict) -> dict:  # fmt: skip
     """Physics steps/s and solver iterations of jit(vmap(mjx.step)) under each solver cap."""
@@ -110,7 +143,8 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
         t0 = time.perf_counter()
         compiled = run.lower(mx, d0).compile()
         compile_s = time.perf_counter() - t0
-        d, niter = jax.block_until_ready(compiled(mx, d0))  # warm-up
+        with launches_counted(impl) as launched:
+            d, niter = jax.block_until_ready(compiled(mx, d0))  # warm-up
         if not rows:  # every cap runs as many calls as the first (the scene's) fills target_s
             t0 = time.perf_counter()
             jax.block_until_ready(compiled(mx, d))
@@ -126,6 +160,8 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
                "compile_s": compile_s, "steps_per_s": batch * chunk * calls / t,
                "ms_per_step": 1e3 * t / (calls * chunk),
                "finite": bool(np.isfinite(np.asarray(d.qpos)).all())}  # fmt: skip
+        if launched:
+            row["kernel_launches_per_step"] = sum(launched.values()) / chunk
         qpos = np.asarray(d.qpos)
         if first_qpos is None:
             first_qpos = qpos
@@ -140,6 +176,8 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
             f"({row['ms_per_step']:.1f} ms per batched step)"
             + (f", most iterations {row['solver']['max']}, at the cap {row['at_cap']:.4f}"
                if impl == "warp" else "")
+            + (f", {row['kernel_launches_per_step']:.0f} kernel launches per step"
+               if launched else "")
             + (f", qpos within {row['max_qpos_difference']:.2g} of the first cap's"
                if rows else ""))  # fmt: skip
         rows.append(row)
@@ -158,7 +196,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--cap", type=int, default=P.WARP_SOLVER_ITERATIONS)
     p.add_argument("--chunk", type=int, default=5, help="substeps per jitted call")
-    p.add_argument("--target-s", type=float, default=2.0, help="seconds of timed calls per cap")
+    p.add_argument("--target-s", type=float, default=6.0, help="seconds of timed calls per cap")
     p.add_argument("--tag", default="")
     a = p.parse_args(argv)
     for name in ("episodes", "steps", "batch", "cap", "chunk"):
