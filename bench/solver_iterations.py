@@ -1,7 +1,8 @@
 """How many Newton iterations the kitchens need, and what MuJoCo Warp's solver cap saves.
 
     python bench/solver_iterations.py [--kitchen 20] [--episodes 12] [--steps 15]
-        [--impls warp] [--batch 16] [--cap 16] [--chunk 5] [--target-s 6] [--tag TAG]
+        [--impls warp] [--batch 16] [--cap 16] [--chunk 5] [--target-s 6]
+        [--planner-ticks 200] [--reset-caps 1,4,16] [--tag TAG]
 
 Under JAX, MuJoCo Warp cannot use CUDA graph conditionals, so its solver launches all
 `opt.iterations` iterations every substep, converged or not (mujoco_warp's `solver.py`); the
@@ -13,6 +14,9 @@ scene's cap is MuJoCo's default 100. This script measures
 * **what MuJoCo Warp's solver does** on the recorded reset states with the hands driven (the
   `moving` load of `bench/mjx_throughput.py`): its `solver_niter` per world and substep
   (`impl="jax"` does not count them);
+* **what Warp's planner needs**: Warp's iterations in the planner's substeps (`MjxBatch.advance`,
+  one substep per call, `--planner-ticks` of them) at the scene's cap, and how many world-substeps
+  of the reset settle (every object dropped at once) reach each of `--reset-caps`;
 * **what the cap saves**: physics steps/s of `jit(vmap(mjx.step))` with the scene's cap (the
   baseline, same run) and with `--cap` (`benchmark.physics.params.WARP_SOLVER_ITERATIONS` by
   default, what the Warp kitchen model uses), and on the CPU MuJoCo Warp's kernel launches per
@@ -29,7 +33,6 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
-import copy
 import shlex
 import sys
 import time
@@ -136,10 +139,11 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
     run = jax.jit(chunk_fn)
     rows, first_qpos, calls = [], None, 1
     for cap in caps:
-        m = copy.copy(model)
-        m.opt.iterations = cap
-        mx = mjx.put_model(m, impl=impl)
-        d0 = jax.block_until_ready(mjx_batch_data(m, st, impl, batch, sizes))
+        # The cap goes on the device model, as the Warp kitchen model sets it (a copy.copy of the
+        # MjModel put on Warp does not simulate as the original does).
+        mx = mjx.put_model(model, impl=impl)
+        mx = mx.replace(opt=mx.opt.replace(iterations=cap))
+        d0 = jax.block_until_ready(mjx_batch_data(model, st, impl, batch, sizes))
         t0 = time.perf_counter()
         compiled = run.lower(mx, d0).compile()
         compile_s = time.perf_counter() - t0
@@ -184,7 +188,67 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
     return {"rows": rows}
 
 
+_CAP_REACHED = "solver iterations limit reached"  # MuJoCo Warp's printf, once per world-substep
+
+
+def warp_reset_cap_reached(kitchen: int, batch: int, reset_cap: int) -> dict:
+    """How many world-substeps of `MjxBatch.reset_async`'s settle hit the Warp solver cap. Warp
+    reports it from inside its kernels (printf), so a child process runs the reset and its output
+    is counted."""
+    import os
+    import subprocess
+
+    code = (
+        "import jax\n"
+        "from benchmark.physics import params as P\n"
+        f"P.WARP_SOLVER_ITERATIONS = {int(reset_cap)}\n"
+        "from benchmark.jaxcache import enable_compilation_cache\n"
+        "from benchmark.mjx.env import MjxBatch\n"
+        "from benchmark.physics.parity import sample_episodes\n"
+        "enable_compilation_cache()\n"
+        f"s = MjxBatch({kitchen}, impl='warp').reset_async(sample_episodes({batch}, [{kitchen}]))\n"
+        "jax.block_until_ready(s)\n"
+    )
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         cwd=root)  # fmt: skip
+    if run.returncode:
+        raise RuntimeError(f"the reset child failed: {run.stderr[-600:]}")
+    reached = (run.stdout + run.stderr).count(_CAP_REACHED)
+    return {"reset_cap": int(reset_cap), "worlds": batch, "world_substeps_at_cap": reached}
+
+
+def warp_planner_iterations(kitchen: int, batch: int, ticks: int, cap: int) -> dict:
+    """Warp's Newton iterations in the planner's substeps (`MjxBatch.advance` one substep per call,
+    a random valid helper) with the action solver capped at `cap`: each world's count is read
+    where its physics advanced in the call."""
+    import jax
+
+    from bench.mjx_throughput import _random_actions
+    from benchmark.mjx.env import MjxBatch
+    from benchmark.physics import params as P
+    from benchmark.physics.parity import sample_episodes
+
+    saved, P.WARP_SOLVER_ITERATIONS = P.WARP_SOLVER_ITERATIONS, int(cap)
+    try:
+        b = MjxBatch(kitchen, impl="warp")
+        s = jax.block_until_ready(b.reset_async(sample_episodes(batch, [kitchen])))
+    finally:
+        P.WARP_SOLVER_ITERATIONS = saved
+    rng, counts = np.random.default_rng(0), collections.Counter()
+    for _ in range(ticks):
+        before = np.asarray(s.physics.data.time)
+        actions = _random_actions(rng, np.asarray(s.state.obs.action_mask))
+        s = b.advance(s, actions, ticks=1, every=1)
+        d = s.physics.data
+        ran = np.asarray(d.time) != before
+        counts.update(np.asarray(d._impl.solver_niter)[ran].tolist())
+    return {"cap": int(cap), "batch": batch, "ticks": ticks, **histogram(counts)}
+
+
 def main(argv: list[str] | None = None) -> None:
+    from bench.mjx_throughput import parse_ints
     from benchmark.physics import params as P
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -197,8 +261,25 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--cap", type=int, default=P.WARP_SOLVER_ITERATIONS)
     p.add_argument("--chunk", type=int, default=5, help="substeps per jitted call")
     p.add_argument("--target-s", type=float, default=6.0, help="seconds of timed calls per cap")
+    p.add_argument(
+        "--planner-ticks",
+        type=int,
+        default=200,
+        help="Warp planner substeps to sample (0: skip the planner and the reset settle)",
+    )
+    p.add_argument(
+        "--reset-caps",
+        default=f"1,4,{P.WARP_SOLVER_ITERATIONS}",
+        help="Warp solver caps to try on the reset settle (1 shows that the count works)",
+    )
     p.add_argument("--tag", default="")
     a = p.parse_args(argv)
+    if a.planner_ticks < 0:
+        p.error("--planner-ticks must be 0 or more")
+    try:
+        parse_ints(a.reset_caps)
+    except ValueError as e:
+        p.error(f"--reset-caps: {e}")
     for name in ("episodes", "steps", "batch", "cap", "chunk"):
         if getattr(a, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be at least 1")
@@ -238,6 +319,22 @@ def main(argv: list[str] | None = None) -> None:
             except Exception as e:  # noqa: BLE001 -- out of memory or unsupported: keep the rest
                 result["mjx"][impl] = {"error": short_error(e)}
                 log(f"  impl={impl}: {result['mjx'][impl]['error'][:300]}")
+    if "warp" in impls and not mjx_available("warp") and a.planner_ticks:
+        log(f"MuJoCo Warp planner, batch {a.batch}: {a.planner_ticks} substeps at the scene's cap")
+        try:
+            got = warp_planner_iterations(a.kitchen, a.batch, a.planner_ticks,
+                                          int(model.opt.iterations))  # fmt: skip
+            log(f"  {got['substeps']} world-substeps, most iterations {got['max']}")
+            result["warp_planner"] = got
+            result["warp_reset"] = []
+            for cap in parse_ints(a.reset_caps):
+                row = warp_reset_cap_reached(a.kitchen, a.batch, cap)
+                log(f"  reset settle, cap {cap}: {row['world_substeps_at_cap']} world-substeps "
+                    "at the cap")  # fmt: skip
+                result["warp_reset"].append(row)
+        except Exception as e:  # noqa: BLE001
+            result["warp_planner_error"] = short_error(e)
+            log(f"  {result['warp_planner_error'][:300]}")
     result["command"] = "python " + " ".join(shlex.quote(x) for x in sys.argv)
     result["elapsed_s"] = time.perf_counter() - t_start
     name = "solver_iterations" + (f"_{a.tag}" if a.tag else "")

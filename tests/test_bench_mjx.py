@@ -180,5 +180,21 @@ def test_the_warp_kitchen_model_carries_the_cap():
     from benchmark.physics import params as P
 
     km = KitchenModel(20, "warp", batch=2)
-    assert km.mx.opt.iterations == P.WARP_SOLVER_ITERATIONS == km.model.opt.iterations
-    assert load_scene(20)[0].opt.iterations == 100  # the shared C scene keeps MuJoCo's default
+    assert km.mx.opt.iterations == P.WARP_SOLVER_ITERATIONS and km.mx_reset is km.mx
+    assert km.model.opt.iterations == load_scene(20)[0].opt.iterations == 100  # the C scene's
+
+
+def test_a_warp_batch_resets_every_body_into_the_kitchen():
+    """The reset settle on Warp (batch 16, capped solver) leaves every body in the room: a copy of
+    the MjModel put on Warp once threw bodies kilometres away at this batch size."""
+    pytest.importorskip("warp", reason="needs warp-lang: pip install -e '.[warp]'")
+    from benchmark.mjx.env import MjxBatch
+    from benchmark.physics.parity import sample_episodes
+
+    b = MjxBatch(20, impl="warp")
+    s = b.reset_async(sample_episodes(16, [20]))
+    ix = b.kitchen_model(16).ix
+    adr = np.asarray(ix.obj_qadr)[np.asarray(ix.obj_present)]
+    pos = np.asarray(s.physics.data.qpos)[:, adr[:, None] + np.arange(3)]  # [B, objects, xyz]
+    assert np.isfinite(pos).all()
+    assert np.abs(pos[..., :2]).max() < 20 and pos[..., 2].min() > -0.1 and pos[..., 2].max() < 3

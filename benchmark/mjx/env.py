@@ -122,10 +122,14 @@ class KitchenModel:
         if impl == "warp":
             if batch is None or int(batch) < 1:
                 raise ValueError("a Warp KitchenModel needs its batch size")
-            self.model = model = copy.copy(model)  # Warp runs every solver iteration allowed
-            model.opt.iterations = P.WARP_SOLVER_ITERATIONS
-            # Warp has no contact-candidate cap to raise for the reset: one data layout serves.
-            self.mx = self.mx_reset = mjx.put_model(model, impl=impl)
+            # Warp runs every solver iteration it is allowed, so the cap is tight. The cap is set
+            # on the device model: a `copy.copy` of the MjModel put on Warp settled differently
+            # (bodies thrown at batch 16). Warp has no contact-candidate cap to raise for the
+            # reset: one model and data layout serve both.
+            mx = mjx.put_model(model, impl=impl)
+            self.mx = self.mx_reset = mx.replace(
+                opt=mx.opt.replace(iterations=P.WARP_SOLVER_ITERATIONS)
+            )
             self.d0 = self.d0_reset = mjx.make_data(model, impl="warp", **warp_sizes(model, batch))
             return
         self.mx = mjx.put_model(model, impl=impl)
