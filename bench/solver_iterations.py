@@ -136,6 +136,10 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
 
         return jax.lax.scan(one, d, None, length=chunk)
 
+    if impl == "warp":
+        from benchmark.mjx.env import no_persistent_cache
+
+        no_persistent_cache()  # as the Warp kitchen model does (cached Warp programs misfire)
     run = jax.jit(chunk_fn)
     rows, first_qpos, calls = [], None, 1
     for cap in caps:

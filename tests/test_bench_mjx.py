@@ -181,6 +181,9 @@ def test_the_warp_kitchen_model_carries_the_cap():
 
     km = KitchenModel(20, "warp", batch=2)
     assert km.mx.opt.iterations == P.WARP_SOLVER_ITERATIONS and km.mx_reset is km.mx
+    import jax
+
+    assert not jax.config.jax_enable_compilation_cache  # cached Warp programs misfire
     assert km.model.opt.iterations == load_scene(20)[0].opt.iterations == 100  # the C scene's
 
 

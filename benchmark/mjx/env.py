@@ -107,7 +107,7 @@ def warp_sizes(model, batch: int) -> dict:
     return {"naconmax": int(batch) * per_world, "njmax": njmax}
 
 
-def _no_persistent_cache() -> None:
+def no_persistent_cache() -> None:
     """Turn JAX's persistent compilation cache off for this process. A program that calls MuJoCo
     Warp names Warp's FFI targets, whose identity is not in the cache key: an executable cached by
     another process can call another process's targets, and a reset from such an executable threw
@@ -138,7 +138,7 @@ class KitchenModel:
             # on the device model: a `copy.copy` of the MjModel put on Warp settled differently
             # (bodies thrown at batch 16). Warp has no contact-candidate cap to raise for the
             # reset: one model and data layout serve both.
-            _no_persistent_cache()
+            no_persistent_cache()
             mx = mjx.put_model(model, impl=impl)
             self.mx = self.mx_reset = mx.replace(
                 opt=mx.opt.replace(iterations=P.WARP_SOLVER_ITERATIONS)
