@@ -302,10 +302,6 @@ def mjx_physics(model, st, impl, batches, chunk, target_s, repeats, sizes, profi
         log(f"  MJX impl={impl}: skipped ({why})")
         return {"skipped": why, "rows": []}
     out: dict = {"rows": []}
-    if impl == "warp":
-        from benchmark.mjx.env import no_persistent_cache
-
-        no_persistent_cache()  # as the Warp kitchen model does (cached Warp programs misfire)
     try:
         t0 = time.perf_counter()
         mx = mjx.put_model(model, impl=impl)

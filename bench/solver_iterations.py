@@ -136,10 +136,6 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
 
         return jax.lax.scan(one, d, None, length=chunk)
 
-    if impl == "warp":
-        from benchmark.mjx.env import no_persistent_cache
-
-        no_persistent_cache()  # as the Warp kitchen model does (cached Warp programs misfire)
     run = jax.jit(chunk_fn)
     rows, first_qpos, calls = [], None, 1
     for cap in caps:
@@ -206,10 +202,8 @@ def warp_reset_cap_reached(kitchen: int, batch: int, reset_cap: int) -> dict:
         "import jax\n"
         "from benchmark.physics import params as P\n"
         f"P.WARP_SOLVER_ITERATIONS = {int(reset_cap)}\n"
-        "from benchmark.jaxcache import enable_compilation_cache\n"
         "from benchmark.mjx.env import MjxBatch\n"
         "from benchmark.physics.parity import sample_episodes\n"
-        "enable_compilation_cache()\n"
         f"s = MjxBatch({kitchen}, impl='warp').reset_async(sample_episodes({batch}, [{kitchen}]))\n"
         "jax.block_until_ready(s)\n"
     )

@@ -181,15 +181,14 @@ def test_the_warp_kitchen_model_carries_the_cap():
 
     km = KitchenModel(20, "warp", batch=2)
     assert km.mx.opt.iterations == P.WARP_SOLVER_ITERATIONS and km.mx_reset is km.mx
-    import jax
-
-    assert not jax.config.jax_enable_compilation_cache  # cached Warp programs misfire
     assert km.model.opt.iterations == load_scene(20)[0].opt.iterations == 100  # the C scene's
 
 
 def test_a_warp_batch_resets_every_body_into_the_kitchen():
-    """The reset settle on Warp (batch 16, capped solver) leaves every body in the room: a copy of
-    the MjModel put on Warp once threw bodies kilometres away at this batch size."""
+    """The reset settle on Warp (batch 16, capped solver) leaves every body in the room. A copy of
+    the MjModel put on Warp threw bodies kilometres away at this batch size; and on the CPU about
+    one fresh process in three still ends this reset in NaN (an open Warp fault, docs/mjx.md), so
+    this test can fail intermittently until that is found."""
     pytest.importorskip("warp", reason="needs warp-lang: pip install -e '.[warp]'")
     from benchmark.mjx.env import MjxBatch
     from benchmark.physics.parity import sample_episodes

@@ -107,18 +107,6 @@ def warp_sizes(model, batch: int) -> dict:
     return {"naconmax": int(batch) * per_world, "njmax": njmax}
 
 
-def no_persistent_cache() -> None:
-    """Turn JAX's persistent compilation cache off for this process. A program that calls MuJoCo
-    Warp names Warp's FFI targets, whose identity is not in the cache key: an executable cached by
-    another process can call another process's targets, and a reset from such an executable threw
-    bodies away (NaN at batch 16 on the CPU). In-process compilation is still cached."""
-    from jax.experimental.compilation_cache import compilation_cache
-
-    if jax.config.jax_enable_compilation_cache:
-        jax.config.update("jax_enable_compilation_cache", False)
-        compilation_cache.reset_cache()  # JAX decides once per process whether the cache is used
-
-
 class KitchenModel:
     """One kitchen on device: the shared `mjx.Model`, its indices and a zero `mjx.Data`.
 
@@ -138,7 +126,6 @@ class KitchenModel:
             # on the device model: a `copy.copy` of the MjModel put on Warp settled differently
             # (bodies thrown at batch 16). Warp has no contact-candidate cap to raise for the
             # reset: one model and data layout serve both.
-            no_persistent_cache()
             mx = mjx.put_model(model, impl=impl)
             self.mx = self.mx_reset = mx.replace(
                 opt=mx.opt.replace(iterations=P.WARP_SOLVER_ITERATIONS)
