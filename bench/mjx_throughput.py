@@ -49,6 +49,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script 
 
 import numpy as np  # noqa: E402
 
+from benchmark.physics import params as P  # noqa: E402
+
 STATE_SPEC_NAME = "mjSTATE_FULLPHYSICS"
 MOVE = np.array([0.35, -0.25, 0.25])  # hand x, y, lift target offsets of the "moving" load (m)
 T0 = time.perf_counter()
@@ -293,7 +295,9 @@ def calls_for(target_s: float, cap: int):
     return lambda first: int(np.clip(round(target_s / max(first, 1e-6)), 1, cap))
 
 
-def mjx_physics(model, st, impl, batches, chunk, target_s, repeats, sizes, profile_batch) -> dict:
+def mjx_physics(
+    model, st, impl, batches, chunk, target_s, repeats, sizes, profile_batch, warp_iterations=None
+) -> dict:
     import jax
     from mujoco import mjx
 
@@ -306,6 +310,9 @@ def mjx_physics(model, st, impl, batches, chunk, target_s, repeats, sizes, profi
         t0 = time.perf_counter()
         mx = mjx.put_model(model, impl=impl)
         out["put_model_s"] = time.perf_counter() - t0
+        if impl == "warp" and warp_iterations:  # on the device model, as the Warp kitchen sets it
+            mx = mx.replace(opt=mx.opt.replace(iterations=warp_iterations))
+        out["solver_iterations_cap"] = int(mx.opt.iterations)
     except Exception as e:  # noqa: BLE001
         out["error"] = f"put_model: {short_error(e)}"
         log(f"  MJX impl={impl}: {out['error']}")
@@ -610,10 +617,12 @@ def mjx_intentional(
                 t0 = time.perf_counter()
                 s = jax.block_until_ready(b.reset_async(episodes))
                 arow["first_reset_s"] = time.perf_counter() - t0  # compile included
+                arow["nonfinite_worlds_after_reset"] = _nonfinite_worlds(s)
                 t0 = time.perf_counter()
                 acts = _random_actions(rng, np.asarray(s.state.obs.action_mask))
-                jax.block_until_ready(b.advance(s, acts, ticks=ticks, every=every))
+                s = jax.block_until_ready(b.advance(s, acts, ticks=ticks, every=every))
                 arow["first_step_s"] = time.perf_counter() - t0  # first advance, compile included
+                arow["nonfinite_worlds_after_advance"] = _nonfinite_worlds(s)
                 runs = [
                     _async_run(b, episodes, batch, steps, ticks, every, rng, steady_run)
                     for _ in range(repeats + 1)
@@ -626,7 +635,10 @@ def mjx_intentional(
                 log(f"  MjxBatch impl={impl} batch={batch:6d} async ticks={ticks} every={every} "
                     f"{arow['protocol']}: "
                     f"{arow['steps_per_s']:10.1f} intentional steps/s (vs lockstep "
-                    f"{arow['vs_lockstep'] or float('nan'):.2f}x, {calls} advance calls)")  # fmt: skip
+                    f"{arow['vs_lockstep'] or float('nan'):.2f}x, {calls} advance calls, "
+                    f"{arow['nonfinite_worlds_after_reset']}/"
+                    f"{arow['nonfinite_worlds_after_advance']} non-finite worlds after the first "
+                    "reset/advance)")  # fmt: skip
             except Exception as e:  # noqa: BLE001
                 arow["error"] = short_error(e)
                 log(f"  MjxBatch impl={impl} batch={batch} async: {arow['error'][:300]}")
@@ -642,6 +654,13 @@ def mjx_intentional(
             except Exception as e:  # noqa: BLE001
                 out.setdefault("async_pieces", {})[str(batch)] = {"error": short_error(e)}
     return out
+
+
+def _nonfinite_worlds(s) -> int:
+    """Worlds of an asynchronous batch whose bodies are no longer finite (a diverged solve: the
+    throughput of such a batch is not a valid measurement)."""
+    qpos = np.asarray(s.physics.data.qpos)
+    return int((~np.isfinite(qpos).all(axis=-1)).sum())
 
 
 def _physics_worker(args) -> dict:
@@ -740,7 +759,10 @@ def report(paths: list[str]) -> str:
                           for x in _rows(r[key])]  # fmt: skip
                 lines.append("")
         for impl, v in r.get("mjx_physics", {}).items():
-            lines += [f"MJX impl={impl}, load={r['load']}:", ""]
+            cap = (
+                f", solver cap {v['solver_iterations_cap']}" if "solver_iterations_cap" in v else ""
+            )
+            lines += [f"MJX impl={impl}, load={r['load']}{cap}:", ""]
             if "skipped" in v or "error" in v:
                 lines += [f"not measured: {v.get('skipped') or v.get('error')}", ""]
             lines += ["| batch | physics steps/s | ms per step | compile s | note |",
@@ -825,6 +847,9 @@ def main() -> None:
     p.add_argument("--c-nstep", type=int, default=100, help="steps per C rollout")
     p.add_argument("--c-target-s", type=float, default=2.0, help="seconds per timed C run")
     p.add_argument("--profile-batch", type=int, default=4096)
+    p.add_argument("--warp-iterations", type=int, default=P.WARP_SOLVER_ITERATIONS,
+                   help="solver iteration cap of the Warp physics rows (the Warp kitchen's; "
+                        "0: the scene's own, as measured before the cap)")  # fmt: skip
     p.add_argument("--int-batches", default="1,64,256,1024,4096")
     p.add_argument("--int-steps", type=int, default=10, help="intentional steps per timed run")
     p.add_argument("--int-procs", default="1,all")
@@ -863,6 +888,8 @@ def main() -> None:
         p.error("--int-no-fixed needs --int-steady (else no asynchronous protocol is left)")
     if a.repeats < 1 or a.int_ticks < 0 or min(int_every, default=1) < 1:
         p.error("--repeats and --int-every must be at least 1, --int-ticks at least 0")
+    if a.warp_iterations < 0:
+        p.error("--warp-iterations must be 0 (the scene's cap) or more")
     if a.report:
         print(report(a.report))
         return
@@ -938,7 +965,7 @@ def main() -> None:
             log(f"MJX impl={impl}:")
             guarded(result["mjx_physics"], impl, lambda impl=impl: mjx_physics(
                 model, st, impl, batches, a.chunk, a.target_s, a.repeats, sizes,
-                a.profile_batch if "profile" in parts else -1,
+                a.profile_batch if "profile" in parts else -1, a.warp_iterations,
             ))  # fmt: skip
         DEADLINE = end
     int_one = None
