@@ -700,6 +700,18 @@ def _physics_worker(args) -> dict:
     return {"steps": steps, "wall_s": wall, "cpu_s": cpu}
 
 
+def c_process_counts(procs: list[int]) -> list[int]:
+    """The `PhysicsEnv` runs to make, in order: one process is measured again after the others.
+    On fresh GPU machines the first single-process run came out at under half the per-process
+    rate of the 16-process run that followed it (63-69 against 142-163 steps/s), cause unknown."""
+    return [*procs, 1] if 1 in procs and len(set(procs)) > 1 else list(procs)
+
+
+def one_process_baseline(rows: list[dict]) -> float | None:
+    """The one-core baseline: the faster of the one-process runs (the conservative ratio)."""
+    return max((r["steps_per_s"] for r in rows if r.get("processes") == 1), default=None)
+
+
 def c_intentional(kitchen: int, procs: list[int], seconds: float) -> list[dict]:
     """PhysicsEnv steps/s on 1 core and on n processes (one core each), CPU-only JAX."""
     env = {"JAX_PLATFORMS": "cpu", "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
@@ -710,7 +722,7 @@ def c_intentional(kitchen: int, procs: list[int], seconds: float) -> list[dict]:
     try:
         ctx = mp.get_context("spawn")
         ncores = os.cpu_count() or 1
-        for n in procs:
+        for k, n in enumerate(c_process_counts(procs)):
             n = min(n, ncores)
             barrier = ctx.Manager().Barrier(n)
             with ctx.Pool(n) as pool:
@@ -719,7 +731,8 @@ def c_intentional(kitchen: int, procs: list[int], seconds: float) -> list[dict]:
             per = [r["steps"] / r["wall_s"] for r in res]
             rows.append({"processes": n, "steps_per_s": float(sum(per)),
                          "per_process": [round(p, 1) for p in per],
-                         "cpu_per_wall": float(sum(r["cpu_s"] for r in res) / max(r["wall_s"] for r in res))})  # fmt: skip
+                         "cpu_per_wall": float(sum(r["cpu_s"] for r in res) / max(r["wall_s"] for r in res)),
+                         "after_the_others": k >= len(procs)})  # fmt: skip
             log(
                 f"  PhysicsEnv processes={n:2d}: {rows[-1]['steps_per_s']:10.1f} intentional steps/s"
             )
@@ -975,7 +988,7 @@ def main() -> None:
         rows = guarded(
             result, "c_intentional", lambda: c_intentional(a.kitchen, procs, a.int_seconds)
         )
-        int_one = next((r["steps_per_s"] for r in rows if r.get("processes") == 1), None)
+        int_one = one_process_baseline(rows)
         result["mjx_intentional"] = {}
         for impl in impls:
             guarded(result["mjx_intentional"], impl, lambda impl=impl: mjx_intentional(

@@ -87,6 +87,30 @@ def test_a_failing_part_is_recorded_and_reported_not_lost(tmp_path):
     assert "| True | 1 | 5 |" in text and "No module named 'dm_env'" in text
 
 
+def test_the_one_core_baseline_is_measured_again_and_the_faster_run_kept():
+    sys.path.insert(0, str(ROOT))
+    from bench.mjx_throughput import c_process_counts, one_process_baseline
+
+    assert c_process_counts([1, 16]) == [1, 16, 1]
+    assert c_process_counts([16]) == [16] and c_process_counts([1]) == [1]
+    rows = [{"processes": 1, "steps_per_s": 63.0}, {"processes": 16, "steps_per_s": 2441.0},
+            {"processes": 1, "steps_per_s": 150.0, "after_the_others": True}]  # fmt: skip
+    assert one_process_baseline(rows) == 150.0
+    assert one_process_baseline([{"processes": 16, "steps_per_s": 9.0}, {"error": "x"}]) is None
+
+
+def test_async_rows_count_worlds_that_are_not_finite():
+    sys.path.insert(0, str(ROOT))
+    from types import SimpleNamespace
+
+    from bench.mjx_throughput import _nonfinite_worlds
+
+    qpos = np.zeros((5, 7))
+    qpos[1, 3], qpos[4, 0] = np.nan, np.inf
+    state = SimpleNamespace(physics=SimpleNamespace(data=SimpleNamespace(qpos=qpos)))
+    assert _nonfinite_worlds(state) == 2
+
+
 def test_episode_sampling_needs_no_dm_env():
     """The device has no dm_control/dm_env: sampling the benchmark's episodes must not need them."""
     code = ("import sys; sys.modules['dm_env'] = None\n"
@@ -104,6 +128,7 @@ def test_episode_sampling_needs_no_dm_env():
         (["--int-no-fixed"], "--int-no-fixed needs --int-steady"),
         (["--int-modes", "sideways"], "--int-modes takes lockstep and/or async"),
         (["--int-every", "x"], "comma-separated integers"),
+        (["--warp-iterations", "-1"], "--warp-iterations must be 0"),
     ],
 )
 def test_bad_arguments_are_refused_before_any_work(args, message):
