@@ -164,6 +164,34 @@ def contact_sizes(model, st: dict[str, np.ndarray], nstep: int = 100) -> dict:
     return {"max_ncon": int(ncon), "max_nefc": int(nefc), "steps_checked": nstep}
 
 
+def c_agreement(model, st: dict[str, np.ndarray], qpos: np.ndarray, nstep: int) -> dict:
+    """How far MJX's worlds end from C MuJoCo's after the same `nstep` steps from the recorded
+    states (world b from state b % n; sleeping off, as MJX has none): the largest distance of a
+    free body's position, and the largest difference of any `qpos` entry. A check that the
+    batched engine simulates the kitchen at all, next to its speed."""
+    import mujoco
+
+    m = model_with(model, sleep=False)
+    d = mujoco.MjData(m)
+    free = [
+        int(m.jnt_qposadr[j]) for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
+    ]
+    n = len(st["qpos"])
+    worst_m = worst_q = 0.0
+    for b in range(len(qpos)):
+        mujoco.mj_resetData(m, d)
+        for k in ("qpos", "qvel", "act", "ctrl", "eq_active"):
+            getattr(d, k)[:] = st[k][b % n]
+        for _ in range(nstep):
+            mujoco.mj_step(m, d)
+        gap = np.asarray(qpos[b], float) - d.qpos
+        worst_q = max(worst_q, float(np.abs(gap).max()))
+        if free:
+            worst_m = max(worst_m, float(max(np.linalg.norm(gap[a : a + 3]) for a in free)))
+    return {"worlds": len(qpos), "steps": nstep, "max_free_body_distance_m": worst_m,
+            "max_qpos_difference": worst_q}  # fmt: skip
+
+
 # ----------------------------------------------------------------------------- C MuJoCo
 
 
@@ -338,12 +366,14 @@ def mjx_physics(
             t, calls = time_chunks(compiled, (mx, d), calls_for(target_s, 2000), repeats)
             row.update(calls=calls, seconds=t, steps_per_s=batch * chunk * calls / t)
             row["ms_per_step"] = 1e3 * t / (calls * chunk)
-            d = jax.block_until_ready(compiled(mx, d))
+            d = jax.block_until_ready(compiled(mx, d))  # one chunk from the recorded states
             row["finite"] = bool(np.isfinite(np.asarray(d.qpos)).all())
+            row["vs_c"] = c_agreement(model, st, np.asarray(d.qpos[: len(st["qpos"])]), chunk)
             if impl == "jax":
                 row["ncon_max"] = int(np.asarray((d._impl.contact.dist < 0).sum(-1)).max())
             log(f"  MJX impl={impl} batch={batch:6d}: {row['steps_per_s']:12.0f} physics steps/s "
-                f"(compile {row['compile_s']:.1f} s)")  # fmt: skip
+                f"(compile {row['compile_s']:.1f} s; after {chunk} steps the free bodies are "
+                f"within {row['vs_c']['max_free_body_distance_m']:.2g} m of C MuJoCo's)")  # fmt: skip
             if batch == profile_batch and not over_budget():
                 try:
                     out["profile"] = mjx_profile(mx, d, impl, chunk, repeats, target_s)

@@ -99,6 +99,38 @@ def test_the_one_core_baseline_is_measured_again_and_the_faster_run_kept():
     assert one_process_baseline([{"processes": 16, "steps_per_s": 9.0}, {"error": "x"}]) is None
 
 
+def test_the_engine_agreement_check_measures_the_gap_to_c_mujoco(scenes, monkeypatch):
+    """`c_agreement` (each MJX physics row's check) is 0 for C MuJoCo's own end state and
+    reports a body moved by 5 cm as 5 cm."""
+    import mujoco
+
+    monkeypatch.setenv("SMART_HELP_MJX_SCENES", str(scenes))
+    sys.path.insert(0, str(ROOT))
+    from bench.mjx_throughput import c_agreement, load_states, model_with
+    from benchmark.mjx.scene import load_scene
+
+    model, _ = load_scene(20)
+    st = load_states(20, "moving")
+    m = model_with(model, sleep=False)
+    d = mujoco.MjData(m)
+    ends = []
+    for b in range(len(st["qpos"])):
+        mujoco.mj_resetData(m, d)
+        for k in ("qpos", "qvel", "act", "ctrl", "eq_active"):
+            getattr(d, k)[:] = st[k][b]
+        for _ in range(4):
+            mujoco.mj_step(m, d)
+        ends.append(d.qpos.copy())
+    ends = np.asarray(ends)
+    same = c_agreement(model, st, ends, 4)
+    assert same["worlds"] == len(ends) and same["max_free_body_distance_m"] == 0.0
+    free = next(j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE)
+    ends[-1, m.jnt_qposadr[free]] += 0.05
+    moved = c_agreement(model, st, ends, 4)
+    assert moved["max_free_body_distance_m"] == pytest.approx(0.05, abs=1e-9)
+    assert moved["max_qpos_difference"] == pytest.approx(0.05, abs=1e-9)
+
+
 def test_async_rows_count_worlds_that_are_not_finite():
     sys.path.insert(0, str(ROOT))
     from types import SimpleNamespace
