@@ -92,10 +92,10 @@ MJX_MAX_GEOM_PAIRS, MJX_MAX_CONTACT_POINTS = 64, 48
 MJX_RESET_GEOM_PAIRS, MJX_RESET_CONTACT_POINTS = 96, 128
 # MuJoCo Warp under JAX cannot use CUDA graph conditionals, so it launches every one of
 # `opt.iterations` Newton iterations each substep, converged or not (mujoco_warp's solver.py). An
-# action's substeps need at most 10 (C) and 9 (Warp), and the reset settle never reached 16 (it
-# does reach 4; bench/solver_iterations.py); the Warp kitchen model caps the solver here instead
-# of at the scene's 100. The C scene and impl="jax" (whose loop stops once the batch has
-# converged) keep 100.
+# action's substeps need at most 10 (the C engine; bench/solver_iterations.py), so the Warp
+# kitchen model caps the solver here instead of at the scene's 100: on the CPU a step is 2.5x
+# faster, on the GPU (one H200) it costs the same. The C scene and impl="jax" (whose loop stops
+# once the batch has converged) keep 100.
 WARP_SOLVER_ITERATIONS = 16
 # A support box's top lies this far below the spots it carries (at most).
 SUPPORT_GAP = 0.06  # m
