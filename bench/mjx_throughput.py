@@ -261,6 +261,11 @@ def mjx_batch_data(model, st, impl: str, batch: int, sizes: dict):
     if impl == "warp":  # Warp allocates contacts for all worlds together, constraints per world
         kw = {"naconmax": batch * sizes["nacon_per_world"], "njmax": sizes["njmax"]}
 
+    from benchmark.mjx.env import warp_scene
+
+    if impl == "warp":
+        model = warp_scene(model)
+
     def init(a):
         d = mjx.make_data(model, impl=impl, **kw)
         return d.replace(qpos=a["qpos"], qvel=a["qvel"], act=a["act"], ctrl=a["ctrl"],
@@ -329,6 +334,8 @@ def mjx_physics(
     import jax
     from mujoco import mjx
 
+    from benchmark.mjx.env import warp_scene
+
     why = mjx_available(impl)
     if why:
         log(f"  MJX impl={impl}: skipped ({why})")
@@ -336,7 +343,7 @@ def mjx_physics(
     out: dict = {"rows": []}
     try:
         t0 = time.perf_counter()
-        mx = mjx.put_model(model, impl=impl)
+        mx = mjx.put_model(warp_scene(model) if impl == "warp" else model, impl=impl)
         out["put_model_s"] = time.perf_counter() - t0
         if impl == "warp" and warp_iterations:  # on the device model, as the Warp kitchen sets it
             mx = mx.replace(opt=mx.opt.replace(iterations=warp_iterations))

@@ -13,10 +13,12 @@ scene's cap is MuJoCo's default 100. This script measures
   substeps: reach, grasp, lift, carry, place, doors, settles);
 * **what MuJoCo Warp's solver does** on the recorded reset states with the hands driven (the
   `moving` load of `bench/mjx_throughput.py`): its `solver_niter` per world and substep
-  (`impl="jax"` does not count them);
+  (`impl="jax"` does not count them). Read back through MJX this field is not a trustworthy
+  count: 0 in every world on an H200, the same 6 in every world on the CPU (docs/performance.md);
 * **what Warp's planner needs**: Warp's iterations in the planner's substeps (`MjxBatch.advance`,
   one substep per call, `--planner-ticks` of them) at the scene's cap, and how many world-substeps
-  of the reset settle (every object dropped at once) reach each of `--reset-caps`;
+  of the reset settle (every object dropped at once) reach each of `--reset-caps`, and how many
+  worlds that reset leaves not finite;
 * **what the cap saves**: physics steps/s of `jit(vmap(mjx.step))` with the scene's cap (the
   baseline, same run) and with `--cap` (`benchmark.physics.params.WARP_SOLVER_ITERATIONS` by
   default, what the Warp kitchen model uses), and on the CPU MuJoCo Warp's kernel launches per
@@ -125,6 +127,7 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
     from mujoco import mjx
 
     from bench.mjx_throughput import calls_for, log, mjx_batch_data
+    from benchmark.mjx.env import warp_scene
 
     vstep = jax.vmap(mjx.step, in_axes=(None, 0))
 
@@ -139,9 +142,9 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
     run = jax.jit(chunk_fn)
     rows, first_qpos, calls = [], None, 1
     for cap in caps:
-        # The cap goes on the device model, as the Warp kitchen model sets it (a copy.copy of the
-        # MjModel put on Warp does not simulate as the original does).
-        mx = mjx.put_model(model, impl=impl)
+        # The cap goes on the device model, as the Warp kitchen model sets it; Warp runs the
+        # scene with sleeping off, as the Warp kitchen model does (`warp_scene`).
+        mx = mjx.put_model(warp_scene(model) if impl == "warp" else model, impl=impl)
         mx = mx.replace(opt=mx.opt.replace(iterations=cap))
         d0 = jax.block_until_ready(mjx_batch_data(model, st, impl, batch, sizes))
         t0 = time.perf_counter()
@@ -192,20 +195,22 @@ _CAP_REACHED = "solver iterations limit reached"  # MuJoCo Warp's printf, once p
 
 
 def warp_reset_cap_reached(kitchen: int, batch: int, reset_cap: int) -> dict:
-    """How many world-substeps of `MjxBatch.reset_async`'s settle hit the Warp solver cap. Warp
-    reports it from inside its kernels (printf), so a child process runs the reset and its output
-    is counted."""
+    """How many world-substeps of `MjxBatch.reset_async`'s settle hit a Warp solver cap of
+    `reset_cap`, and how many worlds end not finite. Warp reports a cap hit from inside its
+    kernels (printf), so a child process runs the reset and its output is counted."""
     import os
     import subprocess
 
     code = (
         "import jax\n"
         "from benchmark.physics import params as P\n"
-        f"P.WARP_SOLVER_ITERATIONS = {int(reset_cap)}\n"
+        f"P.WARP_RESET_SOLVER_ITERATIONS = {int(reset_cap)}\n"
         "from benchmark.mjx.env import MjxBatch\n"
         "from benchmark.physics.parity import sample_episodes\n"
         f"s = MjxBatch({kitchen}, impl='warp').reset_async(sample_episodes({batch}, [{kitchen}]))\n"
-        "jax.block_until_ready(s)\n"
+        "import numpy as np\n"
+        "q = np.asarray(s.physics.data.qpos)\n"
+        "print('NONFINITE_WORLDS', int((~np.isfinite(q).all(axis=-1)).sum()))\n"
     )
     root = str(Path(__file__).resolve().parents[1])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
@@ -214,7 +219,9 @@ def warp_reset_cap_reached(kitchen: int, batch: int, reset_cap: int) -> dict:
     if run.returncode:
         raise RuntimeError(f"the reset child failed: {run.stderr[-600:]}")
     reached = (run.stdout + run.stderr).count(_CAP_REACHED)
-    return {"reset_cap": int(reset_cap), "worlds": batch, "world_substeps_at_cap": reached}
+    nonfinite = int(run.stdout.rsplit("NONFINITE_WORLDS", 1)[1].split()[0])
+    return {"reset_cap": int(reset_cap), "worlds": batch, "world_substeps_at_cap": reached,
+            "nonfinite_worlds": nonfinite}  # fmt: skip
 
 
 def warp_planner_iterations(kitchen: int, batch: int, ticks: int, cap: int) -> dict:
@@ -328,7 +335,7 @@ def main(argv: list[str] | None = None) -> None:
             for cap in parse_ints(a.reset_caps):
                 row = warp_reset_cap_reached(a.kitchen, a.batch, cap)
                 log(f"  reset settle, cap {cap}: {row['world_substeps_at_cap']} world-substeps "
-                    "at the cap")  # fmt: skip
+                    f"at the cap, {row['nonfinite_worlds']} of {a.batch} worlds not finite")  # fmt: skip
                 result["warp_reset"].append(row)
         except Exception as e:  # noqa: BLE001
             result["warp_planner_error"] = short_error(e)

@@ -237,15 +237,31 @@ def test_the_warp_kitchen_model_carries_the_cap():
     from benchmark.physics import params as P
 
     km = KitchenModel(20, "warp", batch=2)
-    assert km.mx.opt.iterations == P.WARP_SOLVER_ITERATIONS and km.mx_reset is km.mx
+    assert km.mx.opt.iterations == P.WARP_SOLVER_ITERATIONS
+    assert km.mx_reset.opt.iterations == 100  # the reset settle keeps the scene's
     assert km.model.opt.iterations == load_scene(20)[0].opt.iterations == 100  # the C scene's
 
 
+def test_warp_runs_the_scene_with_sleeping_off():
+    """With sleeping on, MuJoCo Warp solves in a compacted space with uninitialised workspaces,
+    and whatever they held decided whether a reset settle went NaN. The Warp kitchen runs the
+    scene with sleeping off, so no such workspace exists; the C scene keeps sleeping on."""
+    pytest.importorskip("warp", reason="needs warp-lang: pip install -e '.[warp]'")
+    import mujoco
+
+    from benchmark.mjx.env import KitchenModel
+
+    sleep = int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    km = KitchenModel(20, "warp", batch=2)
+    assert km.model.opt.enableflags & sleep  # the C scene, untouched
+    assert not int(km.mx.opt.enableflags) & sleep
+    assert np.asarray(km.d0_reset._impl.cqacc_warmstart).size == 0
+
+
 def test_a_warp_batch_resets_every_body_into_the_kitchen():
-    """The reset settle on Warp (batch 16, capped solver) leaves every body in the room. A copy of
-    the MjModel put on Warp threw bodies kilometres away at this batch size; and on the CPU about
-    one fresh process in three still ends this reset in NaN (an open Warp fault, docs/mjx.md), so
-    this test can fail intermittently until that is found."""
+    """The reset settle on Warp (batch 16) leaves every body in the room. With sleeping on (Warp's
+    uninitialised compacted-solve workspaces) it went NaN or threw bodies away in about one
+    fresh process in three."""
     pytest.importorskip("warp", reason="needs warp-lang: pip install -e '.[warp]'")
     from benchmark.mjx.env import MjxBatch
     from benchmark.physics.parity import sample_episodes

@@ -35,6 +35,7 @@ from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from flax import struct
 
@@ -107,6 +108,17 @@ def warp_sizes(model, batch: int) -> dict:
     return {"naconmax": int(batch) * per_world, "njmax": njmax}
 
 
+def warp_scene(model):
+    """The C scene as MuJoCo Warp runs it: sleeping off, as in MJX's `impl="jax"`. With sleeping
+    on, Warp solves in a compacted space whose workspaces it allocates uninitialised (`wp.empty`,
+    mujoco_warp `io._allocate_compact_arrays`), and a reset settle of 16 episodes went NaN or
+    threw bodies out of the room depending on what that memory held (about one fresh process in
+    three; every time with the workspaces zeroed)."""
+    m = copy.copy(model)
+    m.opt.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    return m
+
+
 class KitchenModel:
     """One kitchen on device: the shared `mjx.Model`, its indices and a zero `mjx.Data`.
 
@@ -122,15 +134,17 @@ class KitchenModel:
         if impl == "warp":
             if batch is None or int(batch) < 1:
                 raise ValueError("a Warp KitchenModel needs its batch size")
-            # Warp runs every solver iteration it is allowed, so the cap is tight. The cap is set
-            # on the device model: a `copy.copy` of the MjModel put on Warp settled differently
-            # (bodies thrown at batch 16). Warp has no contact-candidate cap to raise for the
-            # reset: one model and data layout serve both.
-            mx = mjx.put_model(model, impl=impl)
-            self.mx = self.mx_reset = mx.replace(
-                opt=mx.opt.replace(iterations=P.WARP_SOLVER_ITERATIONS)
-            )
-            self.d0 = self.d0_reset = mjx.make_data(model, impl="warp", **warp_sizes(model, batch))
+            # Warp runs every solver iteration it is allowed, so an action's substeps get a tight
+            # cap, set on the device model. The reset settle (every object dropped at once)
+            # keeps the scene's (P.WARP_RESET_SOLVER_ITERATIONS), which costs nothing on the
+            # GPU. Warp has no contact-candidate cap to raise for the reset: one data layout
+            # serves both. Sleeping is off (`warp_scene`).
+            wm = warp_scene(model)
+            mx = mjx.put_model(wm, impl=impl)
+            self.mx = mx.replace(opt=mx.opt.replace(iterations=P.WARP_SOLVER_ITERATIONS))
+            reset_cap = P.WARP_RESET_SOLVER_ITERATIONS or int(model.opt.iterations)
+            self.mx_reset = mx.replace(opt=mx.opt.replace(iterations=reset_cap))
+            self.d0 = self.d0_reset = mjx.make_data(wm, impl="warp", **warp_sizes(model, batch))
             return
         self.mx = mjx.put_model(model, impl=impl)
         # The settle after a reset has every object down at once: more contact candidates.

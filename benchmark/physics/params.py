@@ -97,6 +97,9 @@ MJX_RESET_GEOM_PAIRS, MJX_RESET_CONTACT_POINTS = 96, 128
 # faster, on the GPU (one H200) it costs the same. The C scene and impl="jax" (whose loop stops
 # once the batch has converged) keep 100.
 WARP_SOLVER_ITERATIONS = 16
+# The Warp reset settle (every object dropped at once) did not converge within 16 (nor 50) in
+# some worlds and went NaN; it keeps the scene's cap (0 here: the scene's own, 100).
+WARP_RESET_SOLVER_ITERATIONS = 0
 # A support box's top lies this far below the spots it carries (at most).
 SUPPORT_GAP = 0.06  # m
 OBJECT_FRICTION = (1.5, 0.01, 0.001)
