@@ -92,7 +92,7 @@ def export_states(kitchen: int, n: int) -> Path:
     data = mujoco.MjData(model)
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     size = mujoco.mj_stateSize(model, spec)
-    rows = {k: [] for k in ("qpos", "qvel", "act", "ctrl", "eq_active")}
+    rows = {k: [] for k in STATE_FIELDS}
     for ep in sample_episodes(n, [kitchen]):
         s = env.reset(jax.random.key(0), env.episode(ep))
         mujoco.mj_resetData(model, data)
@@ -119,6 +119,18 @@ def load_states(kitchen: int, load: str) -> dict[str, np.ndarray]:
     return st
 
 
+STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "eq_active")  # what `--export-states` records
+
+
+def set_recorded_state(model, data, st: dict[str, np.ndarray], i: int) -> None:
+    """Reset `data` and load recorded state `i` into it (C MuJoCo)."""
+    import mujoco
+
+    mujoco.mj_resetData(model, data)
+    for k in STATE_FIELDS:
+        getattr(data, k)[:] = st[k][i]
+
+
 def c_states(model, st: dict[str, np.ndarray], batch: int) -> tuple[np.ndarray, np.ndarray]:
     """Initial full-physics states and controls [batch, nu] for `mujoco.rollout`."""
     import mujoco
@@ -128,10 +140,7 @@ def c_states(model, st: dict[str, np.ndarray], batch: int) -> tuple[np.ndarray, 
     n = len(st["qpos"])
     init = np.empty((batch, mujoco.mj_stateSize(model, spec)))
     for b in range(batch):
-        i = b % n
-        mujoco.mj_resetData(model, data)
-        data.qpos[:], data.qvel[:], data.act[:] = st["qpos"][i], st["qvel"][i], st["act"][i]
-        data.eq_active[:] = st["eq_active"][i]
+        set_recorded_state(model, data, st, b % n)
         mujoco.mj_getState(model, data, init[b], spec)
     ctrl = st["ctrl"][np.arange(batch) % n]
     return init, ctrl
@@ -155,9 +164,7 @@ def contact_sizes(model, st: dict[str, np.ndarray], nstep: int = 100) -> dict:
     d = mujoco.MjData(m)
     ncon = nefc = 0
     for i in range(len(st["qpos"])):
-        mujoco.mj_resetData(m, d)
-        for k in ("qpos", "qvel", "act", "ctrl", "eq_active"):
-            getattr(d, k)[:] = st[k][i]
+        set_recorded_state(m, d, st, i)
         for _ in range(nstep):
             mujoco.mj_step(m, d)
             ncon, nefc = max(ncon, d.ncon), max(nefc, d.nefc)
@@ -179,9 +186,7 @@ def c_agreement(model, st: dict[str, np.ndarray], qpos: np.ndarray, nstep: int) 
     n = len(st["qpos"])
     worst_m = worst_q = 0.0
     for b in range(len(qpos)):
-        mujoco.mj_resetData(m, d)
-        for k in ("qpos", "qvel", "act", "ctrl", "eq_active"):
-            getattr(d, k)[:] = st[k][b % n]
+        set_recorded_state(m, d, st, b % n)
         for _ in range(nstep):
             mujoco.mj_step(m, d)
         gap = np.asarray(qpos[b], float) - d.qpos
@@ -258,13 +263,11 @@ def mjx_batch_data(model, st, impl: str, batch: int, sizes: dict):
     n = len(st["qpos"])
     arrays = {k: jnp.asarray(v[np.arange(batch) % n]) for k, v in st.items()}
     kw = {}
+    from benchmark.mjx.env import device_scene
+
     if impl == "warp":  # Warp allocates contacts for all worlds together, constraints per world
         kw = {"naconmax": batch * sizes["nacon_per_world"], "njmax": sizes["njmax"]}
-
-    from benchmark.mjx.env import warp_scene
-
-    if impl == "warp":
-        model = warp_scene(model)
+    model = device_scene(model, impl)
 
     def init(a):
         d = mjx.make_data(model, impl=impl, **kw)
@@ -334,7 +337,7 @@ def mjx_physics(
     import jax
     from mujoco import mjx
 
-    from benchmark.mjx.env import warp_scene
+    from benchmark.mjx.env import device_scene
 
     why = mjx_available(impl)
     if why:
@@ -343,7 +346,7 @@ def mjx_physics(
     out: dict = {"rows": []}
     try:
         t0 = time.perf_counter()
-        mx = mjx.put_model(warp_scene(model) if impl == "warp" else model, impl=impl)
+        mx = mjx.put_model(device_scene(model, impl), impl=impl)
         out["put_model_s"] = time.perf_counter() - t0
         if impl == "warp" and warp_iterations:  # on the device model, as the Warp kitchen sets it
             mx = mx.replace(opt=mx.opt.replace(iterations=warp_iterations))

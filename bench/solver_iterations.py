@@ -4,9 +4,10 @@
         [--impls warp] [--batch 16] [--cap 16] [--chunk 5] [--target-s 6]
         [--planner-ticks 200] [--reset-caps 1,4,16] [--tag TAG]
 
-Under JAX, MuJoCo Warp cannot use CUDA graph conditionals, so its solver launches all
-`opt.iterations` iterations every substep, converged or not (mujoco_warp's `solver.py`); the
-scene's cap is MuJoCo's default 100. This script measures
+Under JAX, MuJoCo Warp cannot use CUDA graph conditionals; with sleeping on (its compacted solve)
+it launched all `opt.iterations` iterations every substep, converged or not (mujoco_warp's
+`solver.py`). Warp now runs with sleeping off (`benchmark.mjx.env.warp_scene`), where a step's
+launches do not depend on the cap. The scene's cap is MuJoCo's default 100. This script measures
 
 * **what the kitchens need**: the C engine's Newton iterations per substep (`MjData.solver_niter`)
   over every substep of `PhysicsEnv` episodes with a random valid helper (the planner's real
@@ -127,7 +128,7 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
     from mujoco import mjx
 
     from bench.mjx_throughput import calls_for, log, mjx_batch_data
-    from benchmark.mjx.env import warp_scene
+    from benchmark.mjx.env import device_scene
 
     vstep = jax.vmap(mjx.step, in_axes=(None, 0))
 
@@ -142,9 +143,8 @@ def mjx_capped(model, st, impl: str, batch: int, caps: list[int], chunk: int, ta
     run = jax.jit(chunk_fn)
     rows, first_qpos, calls = [], None, 1
     for cap in caps:
-        # The cap goes on the device model, as the Warp kitchen model sets it; Warp runs the
-        # scene with sleeping off, as the Warp kitchen model does (`warp_scene`).
-        mx = mjx.put_model(warp_scene(model) if impl == "warp" else model, impl=impl)
+        # The cap goes on the device model, as the Warp kitchen model sets it.
+        mx = mjx.put_model(device_scene(model, impl), impl=impl)
         mx = mx.replace(opt=mx.opt.replace(iterations=cap))
         d0 = jax.block_until_ready(mjx_batch_data(model, st, impl, batch, sizes))
         t0 = time.perf_counter()

@@ -106,7 +106,7 @@ def test_the_engine_agreement_check_measures_the_gap_to_c_mujoco(scenes, monkeyp
 
     monkeypatch.setenv("SMART_HELP_MJX_SCENES", str(scenes))
     sys.path.insert(0, str(ROOT))
-    from bench.mjx_throughput import c_agreement, load_states, model_with
+    from bench.mjx_throughput import c_agreement, load_states, model_with, set_recorded_state
     from benchmark.mjx.scene import load_scene
 
     model, _ = load_scene(20)
@@ -115,9 +115,7 @@ def test_the_engine_agreement_check_measures_the_gap_to_c_mujoco(scenes, monkeyp
     d = mujoco.MjData(m)
     ends = []
     for b in range(len(st["qpos"])):
-        mujoco.mj_resetData(m, d)
-        for k in ("qpos", "qvel", "act", "ctrl", "eq_active"):
-            getattr(d, k)[:] = st[k][b]
+        set_recorded_state(m, d, st, b)
         for _ in range(4):
             mujoco.mj_step(m, d)
         ends.append(d.qpos.copy())

@@ -119,6 +119,12 @@ def warp_scene(model):
     return m
 
 
+def device_scene(model, impl: str):
+    """The MjModel an MJX implementation is given: `warp_scene` for Warp, the C scene itself for
+    `impl="jax"` (which has no sleeping)."""
+    return warp_scene(model) if impl == "warp" else model
+
+
 class KitchenModel:
     """One kitchen on device: the shared `mjx.Model`, its indices and a zero `mjx.Data`.
 
@@ -134,11 +140,10 @@ class KitchenModel:
         if impl == "warp":
             if batch is None or int(batch) < 1:
                 raise ValueError("a Warp KitchenModel needs its batch size")
-            # Warp runs every solver iteration it is allowed, so an action's substeps get a tight
-            # cap, set on the device model. The reset settle (every object dropped at once)
-            # keeps the scene's (P.WARP_RESET_SOLVER_ITERATIONS), which costs nothing on the
-            # GPU. Warp has no contact-candidate cap to raise for the reset: one data layout
-            # serves both. Sleeping is off (`warp_scene`).
+            # An action's substeps get a tight solver cap, set on the device model; the reset
+            # settle (every object dropped at once) keeps the scene's
+            # (P.WARP_RESET_SOLVER_ITERATIONS). Warp has no contact-candidate cap to raise for
+            # the reset: one data layout serves both. Sleeping is off (`warp_scene`).
             wm = warp_scene(model)
             mx = mjx.put_model(wm, impl=impl)
             self.mx = mx.replace(opt=mx.opt.replace(iterations=P.WARP_SOLVER_ITERATIONS))

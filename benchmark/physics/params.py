@@ -90,15 +90,14 @@ CARRIED_CLASS = (16, 32)  # main, helper
 # reset has every object down at once.
 MJX_MAX_GEOM_PAIRS, MJX_MAX_CONTACT_POINTS = 64, 48
 MJX_RESET_GEOM_PAIRS, MJX_RESET_CONTACT_POINTS = 96, 128
-# MuJoCo Warp under JAX cannot use CUDA graph conditionals, so it launches every one of
-# `opt.iterations` Newton iterations each substep, converged or not (mujoco_warp's solver.py). An
-# action's substeps need at most 10 (the C engine; bench/solver_iterations.py), so the Warp
-# kitchen model caps the solver here instead of at the scene's 100: on the CPU a step is 2.5x
-# faster, on the GPU (one H200) it costs the same. The C scene and impl="jax" (whose loop stops
-# once the batch has converged) keep 100.
+# The Warp kitchen model's solver cap for an action's substeps, which need at most 10 (the C
+# engine; bench/solver_iterations.py). With sleeping on, MuJoCo Warp under JAX launched every one
+# of `opt.iterations` each substep (2.5x slower on the CPU at 100, the same on one H200); with
+# sleeping off, as Warp runs now, the cap changes neither. It stays as a bound. The C scene and
+# impl="jax" (whose loop stops once the batch has converged) keep 100.
 WARP_SOLVER_ITERATIONS = 16
-# The Warp reset settle (every object dropped at once) did not converge within 16 (nor 50) in
-# some worlds and went NaN; it keeps the scene's cap (0 here: the scene's own, 100).
+# The Warp reset settle (every object dropped at once) went NaN at 16 and 50 with sleeping on and
+# zeroed workspaces; it keeps the scene's cap (0 here: the scene's own, 100).
 WARP_RESET_SOLVER_ITERATIONS = 0
 # A support box's top lies this far below the spots it carries (at most).
 SUPPORT_GAP = 0.06  # m
