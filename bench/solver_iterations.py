@@ -14,8 +14,9 @@ launches do not depend on the cap. The scene's cap is MuJoCo's default 100. This
   substeps: reach, grasp, lift, carry, place, doors, settles);
 * **what MuJoCo Warp's solver does** on the recorded reset states with the hands driven (the
   `moving` load of `bench/mjx_throughput.py`): its `solver_niter` per world and substep
-  (`impl="jax"` does not count them). Read back through MJX this field is not a trustworthy
-  count: 0 in every world on an H200, the same 6 in every world on the CPU (docs/performance.md);
+  (`impl="jax"` does not count them). Warp adds its noslip sweeps to this field: the same 6 in
+  every world on the CPU was 1 Newton iteration and the scene's 5 sweeps (the Warp kitchen now
+  runs without noslip); on an H200, with sleeping on, it read 0 (docs/performance.md);
 * **what Warp's planner needs**: Warp's iterations in the planner's substeps (`MjxBatch.advance`,
   one substep per call, `--planner-ticks` of them) at the scene's cap, and how many world-substeps
   of the reset settle (every object dropped at once) reach each of `--reset-caps`, and how many

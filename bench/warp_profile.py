@@ -6,10 +6,11 @@
 `bench/mjx_throughput.py` measures MJX Warp physics steps/s; this script calls MuJoCo Warp
 (`mujoco.mjx.third_party.mujoco_warp`) directly, without JAX, to see which parts of a step cost
 the time. The model is the kitchen's C scene as Warp runs it (`benchmark.mjx.env.warp_scene`:
-sleeping off) with the solver capped at `--warp-iterations` (0: the scene's own cap), sized as
-`bench/mjx_throughput.py` sizes it (contacts and constraint rows from C MuJoCo's largest counts);
-world b starts from the kitchen's recorded reset state b % n (`--load moving`: hands driven to
-other targets). For each batch size:
+sleeping and noslip off; `--noslip-iterations 5` puts the C scene's noslip back) with the solver
+capped at `--warp-iterations` (0: the scene's own cap), sized as `bench/mjx_throughput.py`
+sizes it (contacts and constraint rows from C MuJoCo's largest counts); world b starts from the
+kitchen's recorded reset state b % n (`--load moving`: hands driven to other targets). For each
+batch size:
 
 * **warm-up**: `--warmup` steps, the first of which loads (compiles, on a fresh machine) the
   kernels; its time is reported;
@@ -361,8 +362,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--warp-iterations", type=int, default=P.WARP_SOLVER_ITERATIONS,
                    help="solver iteration cap (the Warp kitchen's; 0: the scene's own)")  # fmt: skip
     p.add_argument("--noslip-iterations", type=int, default=-1,
-                   help="noslip iterations (-1: the scene's own, 5 from dm_control's arena; "
-                   "0: none, as MJX impl=jax, which has no noslip)")  # fmt: skip
+                   help="noslip iterations (-1: the Warp kitchen's, 0, as MJX impl=jax, which "
+                   "has no noslip; 5: the C scene's, from dm_control's arena)")  # fmt: skip
     p.add_argument("--c-target-s", type=float, default=1.0,
                    help="seconds of the C MuJoCo baseline rollout (0: no baseline)")  # fmt: skip
     p.add_argument("--inspect-stack", action="store_true",
@@ -422,10 +423,10 @@ def main(argv: list[str] | None = None) -> None:
     sizes = contact_sizes(model, st)
     sizes["nacon_per_world"] = max(16, 2 * sizes["max_ncon"])
     sizes["njmax"] = max(64, 2 * sizes["max_nefc"])
-    mjm = warp_scene(model)  # sleeping off, as Warp must run
+    mjm = warp_scene(model)  # sleeping and noslip off, as the Warp kitchen runs
     if a.warp_iterations:
         mjm.opt.iterations = a.warp_iterations
-    if a.noslip_iterations >= 0:  # a what-if: C MuJoCo and the Warp kitchen keep the scene's
+    if a.noslip_iterations >= 0:  # a what-if: the Warp kitchen runs without, C MuJoCo with 5
         mjm.opt.noslip_iterations = a.noslip_iterations
     m = mjw.put_model(mjm)
     device = wp.get_device()

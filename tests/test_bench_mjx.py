@@ -240,10 +240,11 @@ def test_the_warp_kitchen_model_carries_the_cap():
     assert km.model.opt.iterations == load_scene(20)[0].opt.iterations == 100  # the C scene's
 
 
-def test_warp_runs_the_scene_with_sleeping_off():
+def test_warp_runs_the_scene_with_sleeping_and_noslip_off():
     """With sleeping on, MuJoCo Warp solves in a compacted space with uninitialised workspaces,
     and whatever they held decided whether a reset settle went NaN. The Warp kitchen runs the
-    scene with sleeping off, so no such workspace exists; the C scene keeps sleeping on."""
+    scene with sleeping off, so no such workspace exists, and without noslip, which `impl="jax"`
+    lacks too; the C scene keeps both."""
     pytest.importorskip("warp", reason="needs warp-lang: pip install -e '.[warp]'")
     import mujoco
 
@@ -254,6 +255,9 @@ def test_warp_runs_the_scene_with_sleeping_off():
     assert km.model.opt.enableflags & sleep  # the C scene, untouched
     assert not int(km.mx.opt.enableflags) & sleep
     assert np.asarray(km.d0_reset._impl.cqacc_warmstart).size == 0
+    assert km.model.opt.noslip_iterations == 5  # dm_control's arena option, kept by C MuJoCo
+    assert int(km.mx.opt._impl.noslip_iterations) == 0  # (a Warp-only option in MJX)
+    assert int(km.mx_reset.opt._impl.noslip_iterations) == 0
 
 
 def test_a_warp_batch_resets_every_body_into_the_kitchen():

@@ -109,19 +109,26 @@ def warp_sizes(model, batch: int) -> dict:
 
 
 def warp_scene(model):
-    """The C scene as MuJoCo Warp runs it: sleeping off, as in MJX's `impl="jax"`. With sleeping
-    on, Warp solves in a compacted space whose workspaces it allocates uninitialised (`wp.empty`,
-    mujoco_warp `io._allocate_compact_arrays`), and a reset settle of 16 episodes went NaN or
-    threw bodies out of the room depending on what that memory held (about one fresh process in
-    three; every time with the workspaces zeroed)."""
+    """The C scene as MuJoCo Warp runs it: sleeping and noslip off, as in MJX's `impl="jax"`.
+
+    * Sleeping: with it on, Warp solves in a compacted space whose workspaces it allocates
+      uninitialised (`wp.empty`, mujoco_warp `io._allocate_compact_arrays`), and a reset settle
+      of 16 episodes went NaN or threw bodies out of the room depending on what that memory held
+      (about one fresh process in three; every time with the workspaces zeroed).
+    * Noslip: the scene inherits dm_control's arena options (`noslip_iterations=5`,
+      `noslip_tolerance=0`), which C MuJoCo and Warp honour and `impl="jax"` does not have. In
+      Warp it is 5 projected Gauss-Seidel sweeps per substep, one thread per world over all its
+      frictional rows: a third of a Warp step on the CPU (`bench/warp_profile.py`). The
+      `impl="jax"` backend reaches parity 1.000 with the C backend without it (docs/mjx.md)."""
     m = copy.copy(model)
     m.opt.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    m.opt.noslip_iterations = 0
     return m
 
 
 def device_scene(model, impl: str):
     """The MjModel an MJX implementation is given: `warp_scene` for Warp, the C scene itself for
-    `impl="jax"` (which has no sleeping)."""
+    `impl="jax"` (which has neither sleeping nor noslip)."""
     return warp_scene(model) if impl == "warp" else model
 
 
@@ -143,7 +150,7 @@ class KitchenModel:
             # An action's substeps get a tight solver cap, set on the device model; the reset
             # settle (every object dropped at once) keeps the scene's
             # (P.WARP_RESET_SOLVER_ITERATIONS). Warp has no contact-candidate cap to raise for
-            # the reset: one data layout serves both. Sleeping is off (`warp_scene`).
+            # the reset: one data layout serves both. Sleeping and noslip are off (`warp_scene`).
             wm = warp_scene(model)
             mx = mjx.put_model(wm, impl=impl)
             self.mx = mx.replace(opt=mx.opt.replace(iterations=P.WARP_SOLVER_ITERATIONS))
