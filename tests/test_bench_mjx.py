@@ -99,6 +99,38 @@ def test_the_one_core_baseline_is_measured_again_and_the_faster_run_kept():
     assert one_process_baseline([{"processes": 16, "steps_per_s": 9.0}, {"error": "x"}]) is None
 
 
+def test_noslip_changes_nothing_from_the_recorded_states(scenes, monkeypatch):
+    """Why the Warp kitchen may drop noslip (`env.warp_scene`): in C MuJoCo the scene's 5 noslip
+    sweeps leave the recorded states' next 20 steps (hands driven) as they are without them, to
+    rounding, while they cost 40% of a Warp step on the CPU."""
+    import copy
+
+    import mujoco
+
+    monkeypatch.setenv("SMART_HELP_MJX_SCENES", str(scenes))
+    sys.path.insert(0, str(ROOT))
+    from bench.mjx_throughput import load_states, model_with, set_recorded_state
+    from benchmark.mjx.scene import load_scene
+
+    model, _ = load_scene(20)
+    st = load_states(20, "moving")
+    with_noslip = model_with(model, sleep=False)
+    assert with_noslip.opt.noslip_iterations == 5
+    without = copy.copy(with_noslip)
+    without.opt.noslip_iterations = 0
+    for b in range(len(st["qpos"])):
+        ends = []
+        for m in (with_noslip, without):
+            d = mujoco.MjData(m)
+            set_recorded_state(m, d, st, b)
+            for _ in range(20):
+                mujoco.mj_step(m, d)
+            ends.append(d.qpos.copy())
+        moved = np.abs(ends[0] - st["qpos"][b]).max()
+        assert moved > 1e-3  # the hands really move
+        np.testing.assert_allclose(ends[0], ends[1], rtol=0, atol=1e-9)
+
+
 def test_the_engine_agreement_check_measures_the_gap_to_c_mujoco(scenes, monkeypatch):
     """`c_agreement` (each MJX physics row's check) is 0 for C MuJoCo's own end state and
     reports a body moved by 5 cm as 5 cm."""
