@@ -156,8 +156,10 @@ def model_with(model, sleep: bool):
 
 
 def contact_sizes(model, st: dict[str, np.ndarray], nstep: int = 100) -> dict:
-    """Largest contact and constraint counts C MuJoCo sees from these states (sizes MJX Warp's
-    per-world buffers)."""
+    """Largest contact and constraint counts C MuJoCo sees from these states, and MuJoCo Warp's
+    buffers sized from them (twice each, with a floor): contacts per world (`nacon_per_world`;
+    Warp allocates batch × that for all worlds together) and constraint rows per world
+    (`njmax`)."""
     import mujoco
 
     m = model_with(model, sleep=False)
@@ -168,7 +170,8 @@ def contact_sizes(model, st: dict[str, np.ndarray], nstep: int = 100) -> dict:
         for _ in range(nstep):
             mujoco.mj_step(m, d)
             ncon, nefc = max(ncon, d.ncon), max(nefc, d.nefc)
-    return {"max_ncon": int(ncon), "max_nefc": int(nefc), "steps_checked": nstep}
+    return {"max_ncon": int(ncon), "max_nefc": int(nefc), "steps_checked": nstep,
+            "nacon_per_world": max(16, 2 * int(ncon)), "njmax": max(64, 2 * int(nefc))}  # fmt: skip
 
 
 def c_agreement(model, st: dict[str, np.ndarray], qpos: np.ndarray, nstep: int) -> dict:
@@ -974,8 +977,6 @@ def main() -> None:
     if parts & {"physics", "c", "profile"}:  # the intentional part starts from episodes instead
         st = load_states(a.kitchen, a.load)
         sizes = contact_sizes(model, st, nstep=20 if a.quick else 100)
-        sizes["nacon_per_world"] = max(16, 2 * sizes["max_ncon"])
-        sizes["njmax"] = max(64, 2 * sizes["max_nefc"])
     log(f"kitchen {a.kitchen}: nq={model.nq} nv={model.nv} ngeom={model.ngeom} "
         f"states={len(st['qpos']) if st else 0} load={a.load} sizes={sizes}; "
         f"{jax.devices()[0].device_kind}")  # fmt: skip

@@ -310,8 +310,6 @@ def main(argv: list[str] | None = None) -> None:
     if impls:
         st = load_states(a.kitchen, "moving")
         sizes = contact_sizes(model, st, nstep=20)
-        sizes = {"nacon_per_world": max(16, 2 * sizes["max_ncon"]),
-                 "njmax": max(64, 2 * sizes["max_nefc"])}  # fmt: skip
         for impl in impls:
             why = mjx_available(impl)
             if why:

@@ -421,8 +421,6 @@ def main(argv: list[str] | None = None) -> None:
     model, _ = load_scene(a.kitchen)
     st = load_states(a.kitchen, a.load)
     sizes = contact_sizes(model, st)
-    sizes["nacon_per_world"] = max(16, 2 * sizes["max_ncon"])
-    sizes["njmax"] = max(64, 2 * sizes["max_nefc"])
     mjm = warp_scene(model)  # sleeping and noslip off, as the Warp kitchen runs
     if a.warp_iterations:
         mjm.opt.iterations = a.warp_iterations

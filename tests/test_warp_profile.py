@@ -126,8 +126,6 @@ def warp_kitchen(tmp_path_factory):
         model, _ = load_scene(20)
         st = wprof.load_states(20, "moving")
     sizes = wprof.contact_sizes(model, st, nstep=20)
-    sizes = {"nacon_per_world": max(16, 2 * sizes["max_ncon"]),
-             "njmax": max(64, 2 * sizes["max_nefc"])}  # fmt: skip
     mjm = warp_scene(model)
     mjm.opt.iterations = wprof.P.WARP_SOLVER_ITERATIONS
     with wp.ScopedDevice("cpu"):
