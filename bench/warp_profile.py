@@ -2,6 +2,7 @@
 
     python bench/warp_profile.py [--kitchen 20] [--load moving] [--batches 64,4096] [--steps 20]
         [--warmup 3] [--warp-iterations 16] [--noslip-iterations N] [--budget-s 420] [--tag TAG]
+        [--solver newton|cg] [--ls-iterations N] [--njmax N] [--nacon-per-world N]
 
 `bench/mjx_throughput.py` measures MJX Warp physics steps/s; this script calls MuJoCo Warp
 (`mujoco.mjx.third_party.mujoco_warp`) directly, without JAX, to see which parts of a step cost
@@ -9,8 +10,9 @@ the time. The model is the kitchen's C scene as Warp runs it (`benchmark.mjx.env
 sleeping and noslip off; `--noslip-iterations 5` puts the C scene's noslip back) with the solver
 capped at `--warp-iterations` (0: the scene's own cap), sized as `bench/mjx_throughput.py`
 sizes it (contacts and constraint rows from C MuJoCo's largest counts); world b starts from the
-kitchen's recorded reset state b % n (`--load moving`: hands driven to other targets). For each
-batch size:
+kitchen's recorded reset state b % n (`--load moving`: hands driven to other targets). What-ifs,
+each recorded in the JSON's `model` and `sizes`: `--solver`, `--ls-iterations` (the solver, the
+largest share of a GPU step) and `--njmax`, `--nacon-per-world` (the buffers). For each batch size:
 
 * **warm-up**: `--warmup` steps, the first of which loads (compiles, on a fresh machine) the
   kernels; its time is reported;
@@ -281,6 +283,31 @@ def world_state(d, timestep: float) -> dict:
                                        "max": int(niter.max())}}  # fmt: skip
 
 
+SOLVERS = {"newton": "mjSOL_NEWTON", "cg": "mjSOL_CG"}
+
+
+def what_if(mjm, sizes: dict, a: argparse.Namespace) -> dict:
+    """Applies the options that depart from the Warp kitchen to `mjm` (in place) and returns the
+    buffer sizes to use. The solver options are what-ifs on the solver, the largest share of a
+    step on the GPU; buffers smaller than C's largest counts would drop constraints."""
+    import mujoco
+
+    if a.warp_iterations:
+        mjm.opt.iterations = a.warp_iterations
+    if a.noslip_iterations >= 0:  # the Warp kitchen runs without noslip, C MuJoCo with 5
+        mjm.opt.noslip_iterations = a.noslip_iterations
+    if a.solver:
+        mjm.opt.solver = getattr(mujoco.mjtSolver, SOLVERS[a.solver])
+    if a.ls_iterations:
+        mjm.opt.ls_iterations = a.ls_iterations
+    sizes = dict(sizes)
+    if a.njmax:
+        sizes["njmax"] = a.njmax
+    if a.nacon_per_world:
+        sizes["nacon_per_world"] = a.nacon_per_world
+    return sizes
+
+
 def profile_batch(mjw, m, mjm, st, sizes, batch: int, a, over_budget) -> dict:
     """Everything the script measures at one batch size (see the module's docstring)."""
     import warp as wp
@@ -364,6 +391,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--noslip-iterations", type=int, default=-1,
                    help="noslip iterations (-1: the Warp kitchen's, 0, as MJX impl=jax, which "
                    "has no noslip; 5: the C scene's, from dm_control's arena)")  # fmt: skip
+    p.add_argument("--solver", default="", choices=["", *SOLVERS],
+                   help="a what-if: the constraint solver (empty: the Warp kitchen's, Newton)")  # fmt: skip
+    p.add_argument("--ls-iterations", type=int, default=0,
+                   help="a what-if: the line search's iteration cap (0: the scene's)")  # fmt: skip
+    p.add_argument("--njmax", type=int, default=0,
+                   help="a what-if: constraint rows per world (0: twice C's largest count)")  # fmt: skip
+    p.add_argument("--nacon-per-world", type=int, default=0,
+                   help="a what-if: contact slots per world (0: twice C's largest count)")  # fmt: skip
     p.add_argument("--c-target-s", type=float, default=1.0,
                    help="seconds of the C MuJoCo baseline rollout (0: no baseline)")  # fmt: skip
     p.add_argument("--inspect-stack", action="store_true",
@@ -382,8 +417,16 @@ def main(argv: list[str] | None = None) -> None:
         p.error("--batches must name at least one batch, each at least 1")
     if a.steps < 1 or a.warmup < 1:
         p.error("--steps and --warmup must be at least 1 (the first step loads the kernels)")
-    if a.warp_iterations < 0 or a.c_target_s < 0 or a.budget_s <= 0:
-        p.error("--warp-iterations and --c-target-s must be 0 or more, --budget-s positive")
+    if (
+        min(a.warp_iterations, a.ls_iterations, a.njmax, a.nacon_per_world) < 0
+        or a.c_target_s < 0
+        or a.budget_s <= 0
+    ):
+        p.error(
+            "--warp-iterations, --ls-iterations, --njmax, --nacon-per-world and --c-target-s "
+            "must be 0 or more, "
+            "--budget-s positive"
+        )
 
     # `benchmark.mjx.env` (warp_scene) starts JAX, which by default would take 75% of the GPU's
     # memory from Warp; JAX has nothing to run here.
@@ -420,12 +463,8 @@ def main(argv: list[str] | None = None) -> None:
 
     model, _ = load_scene(a.kitchen)
     st = load_states(a.kitchen, a.load)
-    sizes = contact_sizes(model, st)
     mjm = warp_scene(model)  # sleeping and noslip off, as the Warp kitchen runs
-    if a.warp_iterations:
-        mjm.opt.iterations = a.warp_iterations
-    if a.noslip_iterations >= 0:  # a what-if: the Warp kitchen runs without, C MuJoCo with 5
-        mjm.opt.noslip_iterations = a.noslip_iterations
+    sizes = what_if(mjm, contact_sizes(model, st), a)
     m = mjw.put_model(mjm)
     device = wp.get_device()
     result.update(
@@ -435,6 +474,7 @@ def main(argv: list[str] | None = None) -> None:
                "neq": model.neq, "timestep": model.opt.timestep,
                "solver_iterations_cap": int(mjm.opt.iterations),
                "ls_iterations": int(mjm.opt.ls_iterations),
+               "solver": mujoco.mjtSolver(mjm.opt.solver).name,
                "noslip_iterations": int(mjm.opt.noslip_iterations),
                "graph_conditional": bool(m.opt.graph_conditional)},
         versions={"mujoco": mujoco.__version__, "warp": wp.__version__},

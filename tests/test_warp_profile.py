@@ -4,6 +4,7 @@ when warp-lang is missing."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -90,13 +91,37 @@ def test_without_warp_the_script_writes_the_error_and_no_value(monkeypatch, tmp_
     [
         (["--batches", "4,x"], "comma-separated integers"),
         (["--warmup", "0"], "--steps and --warmup must be at least 1"),
-        (["--warp-iterations", "-1"], "--warp-iterations and --c-target-s must be 0 or more"),
+        (["--warp-iterations", "-1"], "--njmax, --nacon-per-world and --c-target-s must be 0"),
+        (["--njmax", "-5"], "--njmax, --nacon-per-world and --c-target-s must be 0 or more"),
+        (["--solver", "pgs"], "invalid choice: 'pgs'"),
     ],
 )
 def test_bad_arguments_are_refused_before_any_work(args, message, capsys):
     with pytest.raises(SystemExit) as e:
         wprof.main(args)
     assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_what_ifs_change_only_what_they_name():
+    """The solver, line-search and buffer options reach the model and sizes; left at their
+    defaults they change nothing (the Warp kitchen as it runs)."""
+    import mujoco
+
+    xml = "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>"
+    sizes = {"njmax": 516, "nacon_per_world": 160, "max_ncon": 80}
+    parser_defaults = dict(warp_iterations=0, noslip_iterations=-1, solver="", ls_iterations=0,
+                           njmax=0, nacon_per_world=0)  # fmt: skip
+    mjm = mujoco.MjModel.from_xml_string(xml)
+    before = (mjm.opt.solver, mjm.opt.ls_iterations, mjm.opt.iterations, mjm.opt.noslip_iterations)
+    assert wprof.what_if(mjm, sizes, argparse.Namespace(**parser_defaults)) == sizes
+    assert before == (mjm.opt.solver, mjm.opt.ls_iterations, mjm.opt.iterations,
+                      mjm.opt.noslip_iterations)  # fmt: skip
+    changed = dict(parser_defaults, solver="cg", ls_iterations=7, warp_iterations=9, njmax=260,
+                   nacon_per_world=80, noslip_iterations=5)  # fmt: skip
+    out = wprof.what_if(mjm, sizes, argparse.Namespace(**changed))
+    assert out == {"njmax": 260, "nacon_per_world": 80, "max_ncon": 80} and sizes["njmax"] == 516
+    assert mjm.opt.solver == mujoco.mjtSolver.mjSOL_CG and mjm.opt.ls_iterations == 7
+    assert mjm.opt.iterations == 9 and mjm.opt.noslip_iterations == 5
 
 
 @pytest.fixture(scope="module")
