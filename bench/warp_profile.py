@@ -424,8 +424,7 @@ def main(argv: list[str] | None = None) -> None:
     ):
         p.error(
             "--warp-iterations, --ls-iterations, --njmax, --nacon-per-world and --c-target-s "
-            "must be 0 or more, "
-            "--budget-s positive"
+            "must be 0 or more, --budget-s positive"
         )
 
     # `benchmark.mjx.env` (warp_scene) starts JAX, which by default would take 75% of the GPU's
