@@ -75,11 +75,22 @@ def save_opponent(
     return _write(Path(path), OPPONENT_FORMAT, OPPONENT_VERSION, config, meta, params)
 
 
+def resolve_opponent(path: str | Path | None) -> Path:
+    """An opponent checkpoint's path: None = the committed default; a bare file name that is not
+    a file here names a committed checkpoint (`models/checkpoints/<name>`)."""
+    if path is None:
+        return DEFAULT_CHECKPOINT
+    p = Path(path)
+    if not p.is_file() and p.parent == Path(".") and (CHECKPOINT_DIR / p).is_file():
+        return CHECKPOINT_DIR / p
+    return p
+
+
 def read_opponent(path: str | Path | None = None) -> tuple[OpponentConfig, Any, dict]:
     """(config, float32 params, metadata) of an opponent checkpoint (None = the committed one); a
     missing or corrupt file is a one-line ValueError naming the path and how to retrain. A file
     is read once per process (the learned helper and its `om` beliefs share one copy)."""
-    path = Path(path) if path is not None else DEFAULT_CHECKPOINT
+    path = resolve_opponent(path)
     if not path.is_file():
         raise ValueError(f"opponent model checkpoint {path} not found; {_RETRAIN}")
     st = path.stat()

@@ -45,6 +45,7 @@ from benchmark.kitchens.kitchen import GENERATOR_VERSION
 from benchmark.world import types as T
 from benchmark.world.env import SmartHelpEnv, reset, step
 from benchmark.world.episodes import sample_training_episode
+from benchmark.world.protocol import get_protocol
 from models.dataset_format import (
     DEFAULT_N_WINDOWS,
     DEFAULT_WINDOW,
@@ -154,8 +155,12 @@ def build_dataset(
     progress: Callable[[int, int], None] | None = None,
     *,
     batch_size: int | None = None,
+    protocol: str = "v1",
 ) -> Dataset:
     """Generate `n_windows` windows on the kernel (see the module docstring).
+
+    `protocol` ("v1" or "v2", `benchmark.world.protocol`): the person model, the helper's view of
+    it (v2: the person's row drops out) and the episodes' goal rules; the header records it.
 
     `kitchens`: kitchen ids (training 0-19 by default; 20-29 for the held-out validation set, by
     convention with seed 1). `progress(done, total)` is called after each batch of episodes.
@@ -172,7 +177,8 @@ def build_dataset(
     if not ids:
         raise ValueError("no kitchens given")
     split = split_of(ids)
-    env = SmartHelpEnv(ids)
+    proto = get_protocol(protocol)
+    env = SmartHelpEnv(ids, proto.env_config())
     cfg = env.config
     B = int(batch_size or _auto_batch(n_windows))
     by_id = {k.seed: k for k in env.kitchens}
@@ -182,7 +188,8 @@ def build_dataset(
         kid = np.asarray(ids)[idx % len(ids)]
         seeds = np.asarray([episode_seed(seed, j) for j in idx], np.int64)
         eps = [
-            sample_training_episode(by_id[int(k)], int(s)) for k, s in zip(kid, seeds, strict=True)
+            sample_training_episode(by_id[int(k)], int(s), protocol=proto.rules)
+            for k, s in zip(kid, seeds, strict=True)
         ]
         return idx, seeds, env.episode(eps)
 
@@ -247,6 +254,7 @@ def build_dataset(
         "format": FORMAT,
         "schema_version": SCHEMA_VERSION,
         "split": split,
+        "protocol": proto.name,
         "kitchens": ids,
         "seed": seed,
         "window": window,
@@ -325,6 +333,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="train: kitchens 0-19 (seed 0); val: held-out kitchens 20-29 (seed 1)")  # fmt: skip
     b.add_argument("--seed", type=int, default=None, help="dataset seed (default 0 train, 1 val)")
     b.add_argument("--window", type=int, default=DEFAULT_WINDOW)
+    b.add_argument("--protocol", choices=("v1", "v2"), default="v1",
+                   help="the person and observation model (benchmark/world/protocol.py)")  # fmt: skip
     b.add_argument("--force", action="store_true", help="overwrite an existing file")
     s = sub.add_parser("stats", help="print the statistics table of a dataset file")
     s.add_argument("file", type=Path)
@@ -355,6 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ds = build_dataset(
                 args.n, kitchens, seed, args.window,
                 progress=lambda done, total: bar.update(task, completed=done, total=total),
+                protocol=args.protocol,
             )  # fmt: skip
     except ValueError as e:
         err.print(f"[bold red]error:[/] {e}", highlight=False)

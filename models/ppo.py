@@ -48,7 +48,7 @@ from benchmark import config as bconfig
 from benchmark import sharding as sh
 from benchmark.world import env as kenv
 from benchmark.world.bank import KitchenBank
-from benchmark.world.episodes import sample_training_episode
+from benchmark.world.episodes import Episode, sample_training_episode
 from benchmark.world.state import EpisodeArrays, State
 from models.features import Features, observation_features
 from models.losses import gae, ppo_loss
@@ -106,12 +106,20 @@ def pool_seeds(seed: int, n: int) -> np.ndarray:
     return (ss.generate_state(n, np.uint64) >> np.uint64(33)).astype(np.int64)
 
 
-def build_pool(env: kenv.SmartHelpEnv, n: int, seed: int) -> EpisodeArrays:
-    """`n` training episodes on the environment's kitchens (episode j: kitchen j mod K), stacked."""
-    ks = env.kitchens
+def pool_episodes(kitchens: Sequence[Any], n: int, seed: int, protocol: int = 1) -> list[Episode]:
+    """The `n` training episodes of a pool (episode j: kitchen j mod K) under `protocol`'s rules
+    (`Episode.protocol`); the seeds, hence the placements, do not depend on the protocol."""
     seeds = pool_seeds(seed, n)
-    eps = [sample_training_episode(ks[j % len(ks)], int(s)) for j, s in enumerate(seeds)]
-    return env.episode(eps)
+    return [
+        sample_training_episode(kitchens[j % len(kitchens)], int(s), protocol=protocol)
+        for j, s in enumerate(seeds)
+    ]
+
+
+def build_pool(env: kenv.SmartHelpEnv, n: int, seed: int, protocol: int = 1) -> EpisodeArrays:
+    """`pool_episodes` on the environment's kitchens, stacked (each with the 30-step limit;
+    `models.train_policy.training_pool` adds a v2 pool's per-episode limits)."""
+    return env.episode(pool_episodes(env.kitchens, n, seed, protocol))
 
 
 def _take(pool: EpisodeArrays, idx: jax.Array) -> EpisodeArrays:
@@ -190,7 +198,8 @@ class PPO:
     `init(key, ppo_cfg)` makes parameters, optimizer and envs; `reset_envs` restarts the envs of a
     state (after loading a checkpoint); `update(rs, ppo_cfg)` runs one iteration (jitted per config)
     and returns (new state, metrics dict of scalars). `devices`: how many devices the env batch is
-    split over (None: all that `jax.devices()` lists).
+    split over (None: all that `jax.devices()` lists). `env_config`: the protocol's environment
+    settings (`benchmark.world.protocol.Protocol.env_config`; default protocol v1's).
     """
 
     def __init__(
@@ -202,8 +211,11 @@ class PPO:
         opponent_params: Any = None,
         cache: bool = True,
         devices: int | None = None,
+        env_config: bconfig.EnvConfig | None = None,
     ):
         self.mesh = sh.data_mesh(devices)
+        # The protocol's person and observation settings (`Protocol.env_config`); λe per phase.
+        self.env_config = env_config or bconfig.EnvConfig()
         self.bank, self.pool = sh.replicate((bank, pool), self.mesh)
         self.policy_cfg = policy_cfg
         self.policy = HelpPolicy(policy_cfg)
@@ -214,7 +226,7 @@ class PPO:
 
     # ---- setup
     def _env_cfg(self, ppo: PPOConfig) -> bconfig.EnvConfig:
-        return bconfig.EnvConfig(lambda_e=float(ppo.lambda_e))
+        return dataclasses.replace(self.env_config, lambda_e=float(ppo.lambda_e))
 
     def _reset_all(self, key: jax.Array, n: int, ppo: PPOConfig) -> State:
         cfg = self._env_cfg(ppo)
@@ -413,5 +425,7 @@ def metrics_to_host(m: dict[str, jax.Array]) -> dict[str, float]:
     return {k: float(v) for k, v in jax.device_get(m).items()}
 
 
-def kitchen_env(kitchens: Sequence[int]) -> kenv.SmartHelpEnv:
-    return kenv.SmartHelpEnv(kitchens=list(kitchens))
+def kitchen_env(
+    kitchens: Sequence[int], config: bconfig.EnvConfig | None = None
+) -> kenv.SmartHelpEnv:
+    return kenv.SmartHelpEnv(list(kitchens), config)

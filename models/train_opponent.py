@@ -67,6 +67,7 @@ class TrainConfig:
     """Hyperparameters (models/configs/opponent.json holds the ones of the committed checkpoint)."""
 
     model: OpponentConfig = OpponentConfig()
+    protocol: str = "v1"  # the datasets' person and observation model (models.dataset)
     train_windows: int = 60_024
     train_seed: int = 0
     val_windows: int = 20_000
@@ -331,7 +332,8 @@ def train(
     meta = {
         "train_config": tc.to_dict(),
         "train_dataset": {
-            k: train_ds.header.get(k) for k in ("split", "kitchens", "seed", "n_windows")
+            k: train_ds.header.get(k)
+            for k in ("split", "protocol", "kitchens", "seed", "n_windows")
         },
         "class_weights": dict(zip(T.GOAL_KINDS, kind_w_np.tolist(), strict=True)),
         "label_counts": train_ds.statistics()["goal_kind"],

@@ -34,9 +34,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
+from benchmark.world.protocol import get_protocol
 from models.checkpoint import ConfigError, make_opponent, read_policy, save_policy
 from models.policy import PolicyConfig
-from models.ppo import PPO, PPOConfig, build_pool, kitchen_env, metrics_to_host
+from models.ppo import PPO, PPOConfig, kitchen_env, metrics_to_host, pool_episodes
+from models.step_limits import read_limits
 
 # Re-exported for `models.cli_policy` and scripts that train from this module's names.
 __all__ = ["ConfigError", "load_config", "make_opponent", "read_policy", "save_policy", "train"]
@@ -51,7 +53,7 @@ CSV_FIELDS = (
 )  # fmt: skip
 _TOP_KEYS = {
     "name", "description", "agent", "seed", "kitchens", "pool_size", "policy", "opponent", "ppo",
-    "phases", "init_from", "checkpoint_every",
+    "phases", "init_from", "checkpoint_every", "protocol", "step_limits", "pool_seed",
 }  # fmt: skip
 
 
@@ -98,7 +100,16 @@ def load_config(path: str | Path) -> dict[str, Any]:
     cfg.setdefault("opponent", None)
     cfg.setdefault("init_from", None)
     cfg.setdefault("checkpoint_every", 25)
+    cfg.setdefault("protocol", "v1")
+    cfg.setdefault("step_limits", None)
+    cfg.setdefault("pool_seed", cfg["seed"])
     cfg["_path"] = str(path)
+    try:
+        proto = get_protocol(cfg["protocol"])
+    except ValueError as e:
+        raise ConfigError(f"{path}: {e}") from None
+    if cfg["step_limits"] is not None and proto.slack is None:
+        raise ConfigError(f"{path}: protocol {proto.name} has a fixed step limit; drop step_limits")
     try:
         PolicyConfig.from_dict(cfg["policy"])
         for ph in cfg["phases"]:
@@ -112,6 +123,26 @@ def phase_ppo(cfg: dict, phase: dict) -> PPOConfig:
     """The PPO settings of one phase: the config's `ppo` overridden by the phase's fields."""
     over = {k: v for k, v in phase.items() if k != "name"}
     return PPOConfig.from_dict({**cfg["ppo"], **over})
+
+
+def training_pool(cfg: dict):
+    """(kernel env under the config's protocol, its pool of training episodes): `pool_size`
+    episodes from `pool_seed` on the config's kitchens, with the step limits of the config's
+    `step_limits` file (protocol v2; path relative to the config's directory)."""
+    proto = get_protocol(cfg["protocol"])
+    env = kitchen_env(cfg["kitchens"], proto.env_config())
+    size, pool_seed = int(cfg["pool_size"]), int(cfg["pool_seed"])
+    episodes = pool_episodes(env.kitchens, size, pool_seed, proto.rules)
+    if cfg["step_limits"] is not None:
+        path = Path(cfg["_path"]).parent / cfg["step_limits"]
+        try:
+            limits = read_limits(path, cfg["kitchens"], size, pool_seed, proto.name, episodes)
+        except ValueError as e:
+            raise ConfigError(f"{cfg['_path']}: {e}") from None
+        episodes = [
+            dataclasses.replace(e, max_steps=m) for e, m in zip(episodes, limits, strict=True)
+        ]
+    return env, env.episode(episodes)
 
 
 # --------------------------------------------------------------------------- resumable state
@@ -221,6 +252,7 @@ def train(
     progress: bool = True,
     log: Callable[[str], None] = print,
     devices: int | None = None,
+    seed: int | None = None,
 ) -> Path:
     """Train the config's phases; returns the inference checkpoint path (`<out>/<name>/`).
 
@@ -228,13 +260,18 @@ def train(
     `n_envs` and `updates_scale` shrink a run (CPU smoke runs); they are recorded in the outputs.
     `checkpoint` also copies the final inference checkpoint there (e.g. models/checkpoints/).
     `max_minutes` caps this run's training wall-clock (its own phases; a phase cut short is
-    recorded in the curve and the checkpoint's metadata, and the next phase still runs)."""
+    recorded in the curve and the checkpoint's metadata, and the next phase still runs).
+    `seed` replaces the config's training seed (parameters, rollouts; the pool stays the config's
+    `pool_seed`): training-seed replicas, each under its own `out_root`."""
     cfg = load_config(config_path)
+    if seed is not None:
+        cfg["seed"] = int(seed)
     out_root = Path(out_root)
     name = cfg["name"]
     out = out_root / name
     out.mkdir(parents=True, exist_ok=True)
-    overrides = {"n_envs": n_envs, "updates_scale": updates_scale, "max_minutes": max_minutes}
+    overrides = {"n_envs": n_envs, "updates_scale": updates_scale, "max_minutes": max_minutes,
+                 "seed": seed}  # fmt: skip
     phases = []
     for ph in cfg["phases"]:
         p = phase_ppo(cfg, ph)
@@ -259,18 +296,19 @@ def train(
     init_note = None
     if cfg["init_from"]:
         kw = {"resume": resume, "n_envs": n_envs, "updates_scale": updates_scale,
-              "max_minutes": max_minutes, "progress": progress, "log": log}  # fmt: skip
+              "max_minutes": max_minutes, "progress": progress, "log": log, "seed": seed,
+              "devices": devices}  # fmt: skip
         ckpt = _resolve_init(cfg, out_root, kw)
         _, init_params, _ = read_policy(ckpt)
         init_note = str(ckpt)
         log(f"{name}: starting from {ckpt}")
 
     t_setup = time.perf_counter()
-    env = kitchen_env(cfg["kitchens"])
-    pool = build_pool(env, int(cfg["pool_size"]), int(cfg["seed"]))
+    env, pool = training_pool(cfg)
     opp_spec, opp_params = make_opponent(cfg["opponent"])
     policy_cfg = PolicyConfig.from_dict(cfg["policy"])
-    algo = PPO(env.bank, pool, policy_cfg, opp_spec, opp_params, devices=devices)
+    algo = PPO(env.bank, pool, policy_cfg, opp_spec, opp_params, devices=devices,
+               env_config=env.config)  # fmt: skip
     key = jax.random.key(int(cfg["seed"]))
     rs = algo.init(key, phases[0][1], params=init_params)
     if init_params is not None:  # checkpoint params are plain dicts: match the module's structure
@@ -366,9 +404,9 @@ def _opponent_hash(spec: dict | None) -> str | None:
         return None
     import hashlib
 
-    from models.checkpoint import DEFAULT_CHECKPOINT
+    from models.checkpoint import resolve_opponent
 
-    path = Path(spec.get("checkpoint") or DEFAULT_CHECKPOINT)
+    path = resolve_opponent(spec.get("checkpoint"))
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 

@@ -4,6 +4,7 @@ the opponent window, checkpoint round trips, the frozen opponent model, and the 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -193,6 +194,13 @@ def test_config_errors(tmp_path) -> None:
         TP.load_config(bad)
     with pytest.raises(TP.ConfigError, match="not found"):
         TP.load_config(tmp_path / "missing.json")
+    ok = {"name": "x", "policy": {}, "ppo": {}, "phases": [{}]}
+    bad.write_text(json.dumps({**ok, "protocol": "v9"}))
+    with pytest.raises(TP.ConfigError, match="unknown protocol 'v9'"):
+        TP.load_config(bad)
+    bad.write_text(json.dumps({**ok, "protocol": "v1", "step_limits": "x.json"}))
+    with pytest.raises(TP.ConfigError, match="fixed step limit"):
+        TP.load_config(bad)
     for path in sorted(TP.CONFIG_DIR.glob("*.json")):  # every shipped config is valid
         cfg = TP.load_config(path)
         assert cfg["name"] == path.stem and max(cfg["kitchens"]) < 20
@@ -215,3 +223,91 @@ def test_ours_runs_with_the_shipped_checkpoint(tmp_path) -> None:
         assert probs and all(0 <= p <= 1 for p in probs) and sum(probs) <= 1 + 1e-6
         cap = beliefs["capability"]
         assert len(cap["vector"]) == 6 and abs(sum(cap["type_probs"]) - 1) < 1e-5
+
+
+def _v2_config(tmp_path, limits: list[int], **over) -> Path:
+    """A tiny protocol-v2 End2end config on kitchen 0 with a hand-made step-limits file."""
+    from benchmark.kitchens import load_kitchen
+    from models.ppo import pool_episodes
+    from models.step_limits import pool_digest
+
+    digest = pool_digest(pool_episodes([load_kitchen(0)], len(limits), 0, protocol=2))
+    rec = {"protocol": "v2", "size": len(limits), "seed": 0, "kitchens": [0], "max_steps": limits,
+           "pool_digest": digest}  # fmt: skip
+    (tmp_path / "limits.json").write_text(json.dumps({**rec, **over}))
+    cfg = {"name": "tiny_v2", "kitchens": "0", "pool_size": len(limits), "protocol": "v2",
+           "step_limits": "limits.json",
+           "policy": {"core": "mlp", "hidden": 16, "slot_width": 8, "type_embed": 4},
+           "ppo": {"n_envs": 2, "n_steps": 4, "epochs": 1, "minibatches": 1},
+           "phases": [{"name": "p1", "lambda_e": 1.0, "updates": 1}]}  # fmt: skip
+    path = tmp_path / "tiny_v2.json"
+    path.write_text(json.dumps(cfg))
+    return path
+
+
+def test_v2_training_uses_the_protocol_and_the_step_limits(tmp_path) -> None:
+    """A v2 config trains under the v2 person and observation, on pool episodes that carry the
+    limits file's step limits; a limits file made for another pool is refused."""
+    limits = [5, 9, 12, 30]
+    path = _v2_config(tmp_path, limits)
+    cfg = TP.load_config(path)
+    env, pool = TP.training_pool(cfg)
+    assert env.config.person == "v2" and env.config.main_dropout > 0
+    assert np.asarray(pool.max_steps).tolist() == limits
+    assert bool(np.all(np.asarray(pool.maintain)))  # the v2 goal rules
+    # Episodes end at their own limit: the first (limit 5) with a helper that waits.
+    s = env.reset(jax.random.key(0), jax.tree_util.tree_map(lambda x: x[0], pool))
+    for _ in range(5):
+        assert not bool(s.truncated)
+        s = env.step(s, jnp.int32(0))
+    assert bool(s.truncated or s.terminated) and int(s.world.step) <= 5
+    ckpt = TP.train(path, tmp_path / "out", progress=False, log=lambda _m: None, seed=3)
+    config, _, meta = TP.read_policy(ckpt)
+    assert config["protocol"] == "v2" and config["seed"] == 3 and config["pool_seed"] == 0
+    assert meta["updates"] == 1
+    with pytest.raises(TP.ConfigError, match="made for the pool"):
+        TP.training_pool(TP.load_config(_v2_config(tmp_path, limits, seed=1)))
+    with pytest.raises(TP.ConfigError, match="made for the pool"):
+        TP.training_pool(TP.load_config(_v2_config(tmp_path, limits, size=5)))
+    with pytest.raises(TP.ConfigError, match="pool digest differs"):
+        TP.training_pool(TP.load_config(_v2_config(tmp_path, limits, pool_digest="0")))
+
+
+def test_the_shipped_v2_configs_read_limits_made_for_their_pool() -> None:
+    """Every shipped v2 config's step-limits file matches its pool (sizes, seed, kitchens and the
+    episodes' digest), and its limits are the oracle's length + the slack, at most 30."""
+    from benchmark import config as C
+
+    cfgs = [TP.load_config(p) for p in sorted(TP.CONFIG_DIR.glob("*.json"))]
+    v2 = [c for c in cfgs if c["protocol"] == "v2"]
+    pools = {(c["step_limits"], c["pool_size"], c["pool_seed"], tuple(c["kitchens"])) for c in v2}
+    assert len(v2) == 7 and len(pools) == 1  # the seven variants train on one pool
+    for cfg in v2[:1]:
+        _, pool = TP.training_pool(cfg)  # raises on a mismatched file
+        path = Path(cfg["_path"])
+        rec = json.loads((path.parent / cfg["step_limits"]).read_text())
+        want = [min(30, n + C.V2_SLACK) if ok else 30
+                for n, ok in zip(rec["oracle_length"], rec["oracle_finished"], strict=True)]  # fmt: skip
+        assert np.asarray(pool.max_steps).tolist() == want == rec["max_steps"]
+
+
+@pytest.mark.slow
+def test_oracle_limits_are_the_oracles_lengths_plus_the_slack() -> None:
+    """`models.step_limits.oracle_limits` (worker processes) gives, per pool episode, the length of
+    `oracle_necessary` played in this process + the slack."""
+    from agents import make_agent
+    from benchmark import config as C
+    from benchmark.episode import play_episode
+    from benchmark.world.protocol import get_protocol
+    from models.ppo import pool_episodes
+    from models.step_limits import oracle_limits
+
+    rec = oracle_limits([0, 1], size=3, seed=5, workers=1, progress=False)
+    proto = get_protocol("v2")
+    env = SmartHelpEnv([0, 1], proto.env_config())
+    agent = make_agent("oracle_necessary")
+    for i, ep in enumerate(pool_episodes(env.kitchens, 3, 5, proto.rules)):
+        played = play_episode(env, agent, ep, i)
+        n, ok = int(played.state.world.step), bool(played.state.terminated)
+        assert (rec["oracle_length"][i], rec["oracle_finished"][i]) == (n, ok)
+        assert rec["max_steps"][i] == (min(30, n + C.V2_SLACK) if ok else 30)

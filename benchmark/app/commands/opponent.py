@@ -32,23 +32,28 @@ DEFAULT_TRAIN_OUT = Path("results/opponent_train")
 DEFAULT_EVAL_OUT = Path("results/opponent_eval")
 
 
-def _load_or_build(path: Path | None, n: int, kitchens, seed: int, label: str):
-    """A dataset from `path`, or built on the kernel with a progress bar."""
+def _load_or_build(path: Path | None, n: int, kitchens, seed: int, label: str, protocol: str):
+    """A dataset from `path` (made under `protocol`), or built on the kernel with a progress bar."""
     from models.dataset import Dataset, DatasetSchemaError, build_dataset
 
     if path is not None:
         try:
-            return Dataset.load(path)
+            ds = Dataset.load(path)
         except (OSError, DatasetSchemaError) as e:
             fail(str(e))
+        made = ds.header.get("protocol", "v1")
+        if made != protocol:
+            fail(f"{path} was made under protocol {made}; the config trains on {protocol}")
+        return ds
     with Progress(
         TextColumn(f"[bold]{label} dataset"), BarColumn(), MofNCompleteColumn(),
         TimeElapsedColumn(), console=err,
     ) as p:  # fmt: skip
         task = p.add_task("windows", total=n)
         return build_dataset(
-            n, kitchens, seed, progress=lambda d, t, task=task: p.update(task, completed=d, total=t)
-        )
+            n, kitchens, seed, protocol=protocol,
+            progress=lambda d, t, task=task: p.update(task, completed=d, total=t),
+        )  # fmt: skip
 
 
 @train_app.command("opponent")
@@ -105,12 +110,16 @@ def train_opponent(
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(tc.to_dict(), indent=2) + "\n")
     t0 = time.perf_counter()
-    train_ds = _load_or_build(train_data, tc.train_windows, TRAIN_KITCHENS, tc.train_seed, "train")
+    train_ds = _load_or_build(
+        train_data, tc.train_windows, TRAIN_KITCHENS, tc.train_seed, "train", tc.protocol
+    )
     if train_ds.header.get("split") == "val":
         fail("the training dataset comes from the held-out kitchens 20-29")
     val_ds = None
     if val:
-        val_ds = _load_or_build(val_data, tc.val_windows, TEST_KITCHENS, tc.val_seed, "held-out")
+        val_ds = _load_or_build(
+            val_data, tc.val_windows, TEST_KITCHENS, tc.val_seed, "held-out", tc.protocol
+        )
         from models.dataset import assert_disjoint
 
         try:
@@ -197,6 +206,10 @@ def eval_opponent(
     predictor_episodes: Annotated[
         int, typer.Option(help="episodes (from the start of the dataset) for the predictors")
     ] = 100,
+    protocol: Annotated[
+        str | None,
+        typer.Option(help="v1|v2: the held-out dataset's person (default: the checkpoint's own)"),
+    ] = None,
 ) -> None:
     """Evaluate the opponent model on the held-out kitchens 20-29 (accuracies, capability error,
     confusion matrix)."""
@@ -212,7 +225,10 @@ def eval_opponent(
         cfg, params, meta = read_opponent(checkpoint)
     except ValueError as e:
         fail(str(e))
-    ds = _load_or_build(data, n, TEST_KITCHENS, seed, "held-out")
+    protocol = protocol or meta.get("train_config", {}).get("protocol", "v1")
+    if protocol not in ("v1", "v2"):
+        fail(f"--protocol must be v1 or v2, got {protocol!r}")
+    ds = _load_or_build(data, n, TEST_KITCHENS, seed, "held-out", protocol)
     if ds.header.get("split") == "train":
         fail("the evaluation dataset comes from the training kitchens 0-19; use held-out 20-29")
     t0 = time.perf_counter()
@@ -223,7 +239,9 @@ def eval_opponent(
         **{k: v for k, v in summary.items()},
         "confusion_matrix": conf.tolist(),
         "checkpoint": ckpt,
-        "dataset": {k: ds.header.get(k) for k in ("split", "kitchens", "seed", "n_windows")},
+        "dataset": {
+            k: ds.header.get(k) for k in ("split", "protocol", "kitchens", "seed", "n_windows")
+        },
         "eval_seconds": round(seconds, 2),
         "bip": {"available": False, "reason": "not run (--no-predictors)"},
         "predictors": {},

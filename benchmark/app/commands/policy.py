@@ -49,6 +49,10 @@ def train_policy_cmd(
         bool, typer.Option("--progress/--no-progress", help="show a progress bar")
     ] = True,
     devices: DevicesOpt = None,
+    seed: Annotated[
+        int | None,
+        typer.Option("--seed", min=0, help="training seed (replicas; default: the config's)"),
+    ] = None,
 ) -> None:
     """Train one helping-policy variant (PPO on the training kitchens; phases from the config)."""
     setup()
@@ -61,7 +65,7 @@ def train_policy_cmd(
         path = train(
             config, out, resume=resume, n_envs=n_envs, updates_scale=updates_scale,
             checkpoint=checkpoint, max_minutes=max_minutes, progress=progress,
-            log=lambda m: err.print(m, highlight=False), devices=devices,
+            log=lambda m: err.print(m, highlight=False), devices=devices, seed=seed,
         )  # fmt: skip
     except ConfigError as e:
         fail(str(e))
