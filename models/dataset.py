@@ -133,7 +133,9 @@ def _rollout(bank, eps, index, seed, cfg: config.EnvConfig):
         def body(s, k):
             logits = jnp.where(s.obs.action_mask, 0.0, -jnp.inf)
             a = jax.random.categorical(k, logits).astype(jnp.int32)
-            out = (_record(s.obs), a, s.terminated | s.truncated, s.world.pointer)
+            person = s.world.person  # what the person did in the step that led here
+            out = (_record(s.obs), a, s.terminated | s.truncated, s.world.pointer,
+                   person.goal, person.pause > 0)  # fmt: skip
             return step(bank, cfg, s, a), out
 
         return jax.lax.scan(body, s0, jax.random.split(key, cfg.max_steps))[1]
@@ -207,13 +209,15 @@ def build_dataset(
         # will most likely finish the dataset (rows per episode so far, else at most STEPS).
         per_episode = 0.9 * total / int(idx[0]) if chunks else STEPS
         nxt = sample(start) if total + per_episode * B < n_windows else None
-        rec, actions, ended, pointer = jax.device_get(pending)
+        rec, actions, ended, pointer, person_goal, waited = jax.device_get(pending)
         keep = ~ended  # [B, STEPS]; ended is monotone, so kept steps are each episode's prefix
         flat = keep.reshape(-1)
         rows = {k: v.reshape(B * STEPS, *v.shape[2:])[flat] for k, v in rec.items()}
         rows["episode"] = np.repeat(idx, STEPS)[flat].astype(np.int32)
         rows["helper_action"] = actions.reshape(-1)[flat].astype(np.int16)
         rows["pointer"] = pointer.reshape(-1)[flat].astype(np.uint8)
+        rows["_person_goal"] = person_goal.reshape(-1)[flat].astype(np.int8)  # label inputs only
+        rows["_person_waited"] = waited.reshape(-1)[flat]
         n_rows = rows["step"].shape[0]
         if total + n_rows >= n_windows:  # cut: the first rows in episode order
             rows = {k: v[: n_windows - total] for k, v in rows.items()}
@@ -246,6 +250,8 @@ def build_dataset(
     arrays = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     arrays.update({k: np.concatenate([c[k] for c in episodes]) for k in episodes[0]})
     arrays.update(_labels(arrays, window))
+    for k in ("_person_goal", "_person_waited"):
+        del arrays[k]
     used = set(np.unique(arrays["episode_kitchen"]).tolist())
     if not used <= set(ids):
         raise RuntimeError(f"generated kitchens {sorted(used)} outside the requested {ids}")
@@ -276,12 +282,19 @@ def build_dataset(
 
 
 def _labels(arrays: dict[str, np.ndarray], window: int) -> dict[str, np.ndarray]:
-    """The goal labels of every row from its pointer and its episode's goals (numpy)."""
+    """The goal labels of every row (numpy): the goal the person worked on in the step that led
+    to the frame (`PersonState.goal`: protocol v2's person may move on to another object block),
+    Wait where it paused (v2) or the task is done; the pointer's goal where no step was taken yet
+    (and always for v1's expert, whose working goal is the pointer's)."""
     ep = arrays["episode"]
     goals = arrays["episode_goals"].astype(np.int64)[ep]  # [n, G, 3]
     n_goals = arrays["episode_n_goals"].astype(np.int64)[ep]
     p = arrays["pointer"].astype(np.int64)
-    has = p < n_goals
+    working = arrays.get("_person_goal", np.full(p.shape, -1)).astype(np.int64)
+    waited = arrays.get("_person_waited", np.zeros(p.shape, bool))
+    done = p >= n_goals
+    p = np.where((working >= 0) & (working < n_goals) & ~done, working, p)
+    has = (p < n_goals) & ~waited
     g = goals[np.arange(ep.shape[0]), np.minimum(p, G - 1)]  # [n, 3]
     kind = np.where(has, g[:, 0], T.G_WAIT)
     obj = np.where(has, g[:, 1], -1)
