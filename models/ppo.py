@@ -40,7 +40,6 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 from flax import struct
 
@@ -49,6 +48,7 @@ from benchmark import sharding as sh
 from benchmark.world import env as kenv
 from benchmark.world.bank import KitchenBank
 from benchmark.world.episodes import Episode, sample_training_episode
+from benchmark.world.pool import pool_seeds
 from benchmark.world.state import EpisodeArrays, State
 from models.features import Features, observation_features
 from models.losses import gae, ppo_loss
@@ -101,15 +101,10 @@ class PPOConfig:
 # --------------------------------------------------------------------------- episodes
 
 
-def pool_seeds(seed: int, n: int) -> np.ndarray:
-    ss = np.random.SeedSequence([_POOL_TAG, int(seed)])
-    return (ss.generate_state(n, np.uint64) >> np.uint64(33)).astype(np.int64)
-
-
 def pool_episodes(kitchens: Sequence[Any], n: int, seed: int, protocol: int = 1) -> list[Episode]:
     """The `n` training episodes of a pool (episode j: kitchen j mod K) under `protocol`'s rules
     (`Episode.protocol`); the seeds, hence the placements, do not depend on the protocol."""
-    seeds = pool_seeds(seed, n)
+    seeds = pool_seeds(seed, n, tag=_POOL_TAG)
     return [
         sample_training_episode(kitchens[j % len(kitchens)], int(s), protocol=protocol)
         for j, s in enumerate(seeds)

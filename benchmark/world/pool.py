@@ -28,11 +28,12 @@ from benchmark.world.state import EpisodeArrays
 _POOL_TAG = 0x5F00_1
 
 
-def pool_seeds(seed: int, n: int) -> np.ndarray:
-    """`n` distinct-looking episode seeds (non-negative int64) derived from one `seed`."""
+def pool_seeds(seed: int, n: int, tag: int = _POOL_TAG) -> np.ndarray:
+    """`n` distinct-looking episode seeds (non-negative int64) derived from one `seed` (`tag`
+    keeps the pools of different users apart: PPO's training pool has its own)."""
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    ss = np.random.SeedSequence([_POOL_TAG, int(seed)])
+    ss = np.random.SeedSequence([int(tag), int(seed)])
     return (ss.generate_state(n, np.uint64) >> np.uint64(33)).astype(np.int64)
 
 
