@@ -16,14 +16,15 @@ set -u
 STAGE=${1:-all}
 OUT=${OUT:-results/v2}
 SEEDS=${SEEDS:-"0 1 2"}
-MINUTES=${MINUTES:-4}
+MINUTES=${MINUTES:-4}        # cap per run (phase-1 runs, End2end)
+MINUTES2=${MINUTES2:-$MINUTES}  # cap of the phase-2 runs (ours, PL lambda_e 0), after basemodel
 UPDATES_SCALE=${UPDATES_SCALE:-1}
 FRACTION=${FRACTION:-0.06}  # GPU memory per policy process (up to 15 at once)
 OPP_CONFIG=${OPP_CONFIG:-models/configs/opponent_v2.json}
 CLI() { python -c "from benchmark.app.cli import app; app()" "$@"; }
-T() {  # T SEED VARIANT: one policy run
+T() {  # T SEED VARIANT [MINUTES]: one policy run
   XLA_PYTHON_CLIENT_MEM_FRACTION=$FRACTION CLI train policy --no-progress --seed "$1" \
-    --out "$OUT/seed$1" --config "models/configs/policy/$2.json" --max-minutes "$MINUTES" \
+    --out "$OUT/seed$1" --config "models/configs/policy/$2.json" --max-minutes "${3:-$MINUTES}" \
     --updates-scale "$UPDATES_SCALE" > "$OUT/logs/$2_seed$1.log" 2>&1
 }
 mkdir -p "$OUT/logs"
@@ -49,7 +50,7 @@ basemodel() {
     T "$s" basemodel_wo_capability &
     T "$s" basemodel_lambda1 &
     # basemodel (phase 1), then the two phase-2 runs that start from it
-    ( T "$s" basemodel && { T "$s" ours & T "$s" basemodel_pl_lambda0 & wait; } ) &
+    ( T "$s" basemodel && { T "$s" ours "$MINUTES2" & T "$s" basemodel_pl_lambda0 "$MINUTES2" & wait; } ) &
   done
   wait
 }
