@@ -230,7 +230,9 @@ class LearnedHelper(Helper):
 
 
 VARIANTS = {
-    "ours": "full model: BaseModel-PL lambda_e=1 (opponent model + LSTM, progressive learning)",
+    "ours": "full model: BaseModel-PL lambda_e=1 (opponent model + LSTM, progressive learning), "
+    "fine-tuned on protocol v2",
+    "ours_v1": "the full model as trained on protocol v1 (the checkpoint ours is fine-tuned from)",
     "basemodel": "ablation: BaseModel (opponent model + LSTM, lambda_e=0)",
     "basemodel_wo_capability": "ablation: BaseModel without the capability feature",
     "basemodel_lambda1": "ablation: BaseModel trained with lambda_e=1 only",

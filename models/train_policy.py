@@ -6,8 +6,9 @@ policy architecture, the opponent-model input, the base PPO settings and a list 
 phase overrides PPO settings (λe, learning rate, number of updates). Progressive learning = a
 phase with λe = 0 then a phase with λe = 1 and a smaller learning rate; the optimizer's moments carry
 over between phases (only the learning rate changes). A config may start from another config's
-final parameters (`init_from`, e.g. `ours` continues `basemodel` with its phase 2); that run is
-trained first if its output is missing.
+final parameters (`init_from`, e.g. `ours` continues `basemodel` with its phase 2; that run is
+trained first if its output is missing) or from a trained checkpoint (`init_checkpoint`, e.g. a
+protocol-v1 policy to fine-tune on v2).
 
 Outputs under `<out>/<name>/`: `state.msgpack` (resumable: parameters, optimizer, phase/update
 counters, RNG), `curve.csv` (one row per update), `curve.png`, `config.json` and the inference
@@ -53,7 +54,8 @@ CSV_FIELDS = (
 )  # fmt: skip
 _TOP_KEYS = {
     "name", "description", "agent", "seed", "kitchens", "pool_size", "policy", "opponent", "ppo",
-    "phases", "init_from", "checkpoint_every", "protocol", "step_limits", "pool_seed",
+    "phases", "init_from", "init_checkpoint", "checkpoint_every", "protocol", "step_limits",
+    "pool_seed",
 }  # fmt: skip
 
 
@@ -99,6 +101,9 @@ def load_config(path: str | Path) -> dict[str, Any]:
     cfg.setdefault("pool_size", 8192)
     cfg.setdefault("opponent", None)
     cfg.setdefault("init_from", None)
+    cfg.setdefault("init_checkpoint", None)
+    if cfg["init_from"] and cfg["init_checkpoint"]:
+        raise ConfigError(f"{path}: give init_from or init_checkpoint, not both")
     cfg.setdefault("checkpoint_every", 25)
     cfg.setdefault("protocol", "v1")
     cfg.setdefault("step_limits", None)
@@ -294,7 +299,15 @@ def train(
 
     init_params = None
     init_note = None
-    if cfg["init_from"]:
+    if cfg["init_checkpoint"]:  # a trained policy, e.g. the protocol-v1 checkpoint to fine-tune
+        ckpt = Path(cfg["init_checkpoint"])
+        if not ckpt.is_absolute():
+            here = Path(cfg["_path"]).parent / ckpt
+            ckpt = here if here.is_file() else CHECKPOINT_DIR / ckpt
+        _, init_params, _ = read_policy(ckpt)
+        init_note = str(ckpt)
+        log(f"{name}: starting from {ckpt}")
+    elif cfg["init_from"]:
         kw = {"resume": resume, "n_envs": n_envs, "updates_scale": updates_scale,
               "max_minutes": max_minutes, "progress": progress, "log": log, "seed": seed,
               "devices": devices}  # fmt: skip
