@@ -50,6 +50,7 @@ from benchmark.world.bank import KitchenBank
 from benchmark.world.episodes import Episode, sample_training_episode
 from benchmark.world.pool import pool_seeds
 from benchmark.world.state import EpisodeArrays, State
+from models.checkpoint import ConfigError
 from models.features import Features, observation_features
 from models.losses import gae, ppo_loss
 from models.networks import (
@@ -99,6 +100,23 @@ class PPOConfig:
 
 
 # --------------------------------------------------------------------------- episodes
+
+
+def parse_kitchens(spec: Any) -> list[int]:
+    """'0-19' / '0-3,7' / [0, 1] -> sorted ids; test kitchens (20-29) are refused for training."""
+    if isinstance(spec, str):
+        ids: set[int] = set()
+        for part in spec.split(","):
+            a, _, b = part.strip().partition("-")
+            ids.update(range(int(a), int(b or a) + 1))
+    else:
+        ids = {int(k) for k in spec}
+    bad = sorted(ids & set(range(20, 30)))
+    if bad:
+        raise ConfigError(f"kitchens {bad} are test kitchens (20-29): never train on them")
+    if not ids:
+        raise ConfigError("no training kitchens given")
+    return sorted(ids)
 
 
 def pool_episodes(kitchens: Sequence[Any], n: int, seed: int, protocol: int = 1) -> list[Episode]:

@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--workers", type=int, default=1, help="processes")
     ap.add_argument("--out", required=True, help="the JSON file to write")
     a = ap.parse_args(argv)
-    from models.train_policy import parse_kitchens
+    from models.ppo import parse_kitchens
 
     try:
         rec = oracle_limits(parse_kitchens(a.kitchens), a.size, a.seed, a.protocol, a.workers)

@@ -38,7 +38,7 @@ from flax import serialization
 from benchmark.world.protocol import get_protocol
 from models.checkpoint import ConfigError, make_opponent, read_policy, save_policy
 from models.policy import PolicyConfig
-from models.ppo import PPO, PPOConfig, kitchen_env, metrics_to_host, pool_episodes
+from models.ppo import PPO, PPOConfig, kitchen_env, metrics_to_host, parse_kitchens, pool_episodes
 from models.step_limits import read_limits
 
 # Re-exported for `models.cli_policy` and scripts that train from this module's names.
@@ -60,23 +60,6 @@ _TOP_KEYS = {
 
 
 # --------------------------------------------------------------------------- configs
-
-
-def parse_kitchens(spec: Any) -> list[int]:
-    """'0-19' / '0-3,7' / [0, 1] -> sorted ids; test kitchens (20-29) are refused for training."""
-    if isinstance(spec, str):
-        ids: set[int] = set()
-        for part in spec.split(","):
-            a, _, b = part.strip().partition("-")
-            ids.update(range(int(a), int(b or a) + 1))
-    else:
-        ids = {int(k) for k in spec}
-    bad = sorted(ids & set(range(20, 30)))
-    if bad:
-        raise ConfigError(f"kitchens {bad} are test kitchens (20-29): never train on them")
-    if not ids:
-        raise ConfigError("no training kitchens given")
-    return sorted(ids)
 
 
 def load_config(path: str | Path) -> dict[str, Any]:

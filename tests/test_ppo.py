@@ -265,6 +265,17 @@ def test_v2_training_uses_the_protocol_and_the_step_limits(tmp_path) -> None:
     config, _, meta = TP.read_policy(ckpt)
     assert config["protocol"] == "v2" and config["seed"] == 3 and config["pool_seed"] == 0
     assert meta["updates"] == 1
+    # init_checkpoint: a second run starts from that checkpoint's parameters (fine-tuning).
+    ft = json.loads(path.read_text())
+    ft.update(name="tiny_v2_ft", init_checkpoint=str(ckpt), phases=[{"name": "p", "lr": 0.0}])
+    (tmp_path / "tiny_v2_ft.json").write_text(json.dumps(ft))
+    ckpt2 = TP.train(tmp_path / "tiny_v2_ft.json", tmp_path / "out", progress=False,
+                     log=lambda _m: None)  # fmt: skip
+    _, p1, _ = TP.read_policy(ckpt)
+    _, p2, meta2 = TP.read_policy(ckpt2)
+    assert meta2["init_from"] == str(ckpt)
+    same = jax.tree_util.tree_map(lambda a, b: np.allclose(a, b, atol=1e-3), p1, p2)
+    assert all(jax.tree_util.tree_leaves(same))  # lr 0: the parameters it started from
     with pytest.raises(TP.ConfigError, match="made for the pool"):
         TP.training_pool(TP.load_config(_v2_config(tmp_path, limits, seed=1)))
     with pytest.raises(TP.ConfigError, match="made for the pool"):
