@@ -46,7 +46,7 @@ def run_variant(name: str, kitchens: list[int], seeds: list[int], agents: tuple[
     from benchmark.manifest import episode_seed
     from benchmark.world import person as P
     from benchmark.world.env import SmartHelpEnv
-    from benchmark.world.protocol import PROTOCOLS, Protocol, make_test_episode
+    from benchmark.world.protocol import PROTOCOLS, Protocol, make_test_episode, step_limit
 
     over = dict(VARIANTS[name])
     if over.pop("v1", False):
@@ -90,7 +90,7 @@ def run_variant(name: str, kitchens: list[int], seeds: list[int], agents: tuple[
             if slack is None or oracle is None:
                 limits = [config.MAX_STEPS] * len(rows)
             else:
-                limits = [min(30, o["length"] + slack) if o["ok"] else 30 for o in oracle]
+                limits = [step_limit(o["length"] if o["ok"] else None, slack) for o in oracle]
             sr = [r["ok"] and r["length"] <= lim for r, lim in zip(rows, limits, strict=True)]
             hn = [s * r["hn"] / r["h"] if r["h"] else 0.0 for s, r in zip(sr, rows, strict=True)]
             key = "limit30" if slack is None else f"oracle+{slack}"

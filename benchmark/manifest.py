@@ -91,9 +91,7 @@ def build_manifest(
     if proto.slack is not None:
         necessary = min_steps_many(env, episodes, necessary_only=True)
         episodes = [
-            dataclasses.replace(
-                ep, max_steps=min(config.MAX_STEPS, (r.steps or config.MAX_STEPS) + proto.slack)
-            )
+            dataclasses.replace(ep, max_steps=proto.step_limit(r.steps))
             for ep, r in zip(episodes, necessary, strict=True)
         ]
         if progress:

@@ -3,7 +3,8 @@
 A v2 test episode's step limit is d*_i + slack (`benchmark.world.protocol`), d*_i found by a
 necessary-only search that costs ~5 s per episode on one CPU core: ~11 h for an 8,192-episode
 pool. Training pools stand in for d*_i with the length of `oracle_necessary` (the kernel-exact
-oracle that helps with exactly the necessary goals; ~0.9 s per episode), which equals d*_i in most
+oracle that helps with exactly the necessary goals; 452 s for 8,192 episodes in 2 worker
+processes), which equals d*_i in most
 episodes (23 of 24 training episodes checked; `bench/protocol_sweep.py` makes the same stand-in).
 Where the oracle does not finish in 30 steps the limit stays 30.
 
@@ -27,8 +28,6 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
-
-from benchmark import config
 
 
 def pool_digest(episodes: list[Any]) -> str:
@@ -104,10 +103,7 @@ def oracle_limits(
                 )
     lengths = [results[i][0] for i in range(size)]
     finished = [results[i][1] for i in range(size)]
-    limits = [
-        min(config.MAX_STEPS, n + proto.slack) if ok else config.MAX_STEPS
-        for n, ok in zip(lengths, finished, strict=True)
-    ]
+    limits = [proto.step_limit(n if ok else None) for n, ok in zip(lengths, finished, strict=True)]
     return {
         "protocol": protocol, "size": size, "seed": seed, "kitchens": kitchens,
         "slack": proto.slack, "pool_digest": digest, "stand_in": "oracle_necessary length",

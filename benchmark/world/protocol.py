@@ -36,12 +36,23 @@ class Protocol:
     walk_dropout: float = 0.0
     slack: int | None = None  # step limit = d*_i + slack (None: the fixed 30)
 
+    def step_limit(self, optimum: int | None) -> int:
+        """The step limit of an episode whose optimum (d*_i, or a stand-in) is `optimum`."""
+        return step_limit(optimum, self.slack)
+
     def env_config(self, base: config.EnvConfig | None = None, **overrides) -> config.EnvConfig:
         """The environment settings of this protocol (on top of `base`)."""
         settings = dict(
             person=self.person, main_dropout=self.main_dropout, walk_dropout=self.walk_dropout
         )
         return config.env_config(base, **{**settings, **overrides})
+
+
+def step_limit(optimum: int | None, slack: int | None) -> int:
+    """optimum + slack, at most the 30 steps; 30 without a slack or without a solution (None)."""
+    if slack is None or optimum is None:
+        return config.MAX_STEPS
+    return min(config.MAX_STEPS, int(optimum) + int(slack))
 
 
 PROTOCOLS: dict[str, Protocol] = {

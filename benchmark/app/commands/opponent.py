@@ -214,6 +214,7 @@ def eval_opponent(
     """Evaluate the opponent model on the held-out kitchens 20-29 (accuracies, capability error,
     confusion matrix)."""
     from benchmark.kitchens import TEST_KITCHENS
+    from benchmark.world.protocol import get_protocol
     from models.checkpoint import DEFAULT_CHECKPOINT, read_opponent
     from models.opponent import OpponentModel
     from models.train_opponent import evaluate, save_confusion_png
@@ -226,8 +227,10 @@ def eval_opponent(
     except ValueError as e:
         fail(str(e))
     protocol = protocol or meta.get("train_config", {}).get("protocol", "v1")
-    if protocol not in ("v1", "v2"):
-        fail(f"--protocol must be v1 or v2, got {protocol!r}")
+    try:
+        get_protocol(protocol)
+    except ValueError as e:
+        fail(f"--protocol: {e}")
     ds = _load_or_build(data, n, TEST_KITCHENS, seed, "held-out", protocol)
     if ds.header.get("split") == "train":
         fail("the evaluation dataset comes from the training kitchens 0-19; use held-out 20-29")
