@@ -45,7 +45,7 @@ from benchmark.kitchens.kitchen import GENERATOR_VERSION
 from benchmark.world import types as T
 from benchmark.world.env import SmartHelpEnv, reset, step
 from benchmark.world.episodes import sample_training_episode
-from benchmark.world.protocol import get_protocol
+from benchmark.world.protocol import PROTOCOLS, get_protocol
 from models.dataset_format import (
     DEFAULT_N_WINDOWS,
     DEFAULT_WINDOW,
@@ -346,7 +346,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="train: kitchens 0-19 (seed 0); val: held-out kitchens 20-29 (seed 1)")  # fmt: skip
     b.add_argument("--seed", type=int, default=None, help="dataset seed (default 0 train, 1 val)")
     b.add_argument("--window", type=int, default=DEFAULT_WINDOW)
-    b.add_argument("--protocol", choices=("v1", "v2"), default="v1",
+    b.add_argument("--protocol", choices=sorted(PROTOCOLS), default="v1",
                    help="the person and observation model (benchmark/world/protocol.py)")  # fmt: skip
     b.add_argument("--force", action="store_true", help="overwrite an existing file")
     s = sub.add_parser("stats", help="print the statistics table of a dataset file")
